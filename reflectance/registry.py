@@ -1,0 +1,78 @@
+"""Build models by name; users register their own."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from ._base import ReflectanceModel
+from .lambert import Lambert
+from .oren_nayar import OrenNayar
+from .wolff import Wolff
+from .wolff_oren_nayar import WolffOrenNayar
+
+__all__ = ["get_model", "register_model", "available_models"]
+
+_REGISTRY: dict[str, type[ReflectanceModel]] = {}
+
+
+def _key(name: str) -> str:
+    if not isinstance(name, str):
+        raise ValueError(f"model name must be a string, got {name!r}")
+    return name.strip().lower().replace("_", "-")
+
+
+def register_model(name: str, cls: type[ReflectanceModel], *, overwrite: bool = False) -> None:
+    """Register a model class under ``name`` (case-insensitive; ``_`` and ``-`` are the same).
+
+    ``cls`` must be a dataclass subclass of :class:`reflectance.ReflectanceModel`.
+    """
+    if not (isinstance(cls, type) and issubclass(cls, ReflectanceModel)
+            and dataclasses.is_dataclass(cls)):
+        raise ValueError("cls must be a dataclass subclass of reflectance.ReflectanceModel")
+    key = _key(name)
+    if key in _REGISTRY and not overwrite and _REGISTRY[key] is not cls:
+        raise ValueError(f"a model named {key!r} is already registered (pass overwrite=True)")
+    _REGISTRY[key] = cls
+
+
+def available_models() -> tuple[str, ...]:
+    """The registered model names, sorted."""
+    return tuple(sorted(_REGISTRY))
+
+
+def get_model(name: str | ReflectanceModel, **params: Any) -> ReflectanceModel:
+    """A model instance from its registered name and parameters.
+
+    A model instance is returned unchanged (with no ``params``), so APIs can accept either.
+
+    Examples
+    --------
+    >>> get_model("wolff", n=1.7, p=0.95)
+    Wolff(n=1.7, p=0.95, mode='constant')
+    """
+    if isinstance(name, ReflectanceModel):
+        if params:
+            return dataclasses.replace(name, **params)
+        return name
+    key = _key(name)
+    if key not in _REGISTRY:
+        raise ValueError(f"unknown model {name!r}; available: {', '.join(available_models())}")
+    cls = _REGISTRY[key]
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(params) - fields)
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {', '.join(unknown)} for model {key!r}; "
+                         f"it takes {', '.join(sorted(fields)) or 'none'}")
+    return cls(**params)
+
+
+def model_defaults(name: str) -> dict[str, Any]:
+    """The parameters of model ``name`` with their defaults."""
+    cls = _REGISTRY[_key(name)]
+    return {f.name: f.default for f in dataclasses.fields(cls)}
+
+
+for _name, _cls in (("lambert", Lambert), ("wolff", Wolff), ("oren-nayar", OrenNayar),
+                    ("wolff-oren-nayar", WolffOrenNayar)):
+    register_model(_name, _cls)

@@ -1,0 +1,207 @@
+r"""Wolff's (1994) diffuse reflection model for smooth dielectric surfaces.
+
+L. B. Wolff, "Diffuse reflection model for smooth dielectric surfaces", ECCV 1994 (the seed,
+eqs. 1-4) and JOSA A 11(11):2956-2968, 1994. Equations and their provenance are in
+docs/reflectance.md section 4.
+
+.. math::
+
+    L_r = \varrho\, E_0 \cos\theta_i\, [1 - F(\theta_i, n)]\,
+          [1 - F(\arcsin(\sin\theta_r / n), 1/n)]                      \quad\text{(eq. 3)}
+
+    \varrho = \frac{\varrho_1}{1 - K}, \qquad
+    \varrho_1 = \frac{p\, H(\mu_i') H(\mu_r')}{4\pi n^2 (\mu_i' + \mu_r')}   \quad\text{(eq. 4)}
+
+with :math:`\mu' = \sqrt{1 - \sin^2\theta / n^2}` and the internal re-reflection
+
+.. math::
+
+    K(y) = 2\pi \int_0^1 F(\arccos x, 1/n)\, C_p(x, y)\, dx, \qquad
+    C_p(x, y) = \frac{p}{4\pi} \frac{x}{x + y} H(x) H(y).
+
+By Stokes reciprocity the exit factor equals :math:`1 - F(\theta_r, n)`, which is what is
+computed (one external Fresnel transmission per direction).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from ._backend import NUMPY, namespace
+from ._base import ReflectanceModel
+from ._chebyshev import IntervalTable
+from ._validation import as_float_array, check_choice, check_real
+from .fresnel import transmission_cos
+from .hfunction import h_exact
+
+__all__ = ["Wolff", "WOLFF_MODES", "chandrasekhar_kernel", "internal_reflection_K"]
+
+WOLFF_MODES = ("constant", "shape", "geometric")
+
+
+def chandrasekhar_kernel(x: Any, y: Any, p: float):
+    r""":math:`C_p(x, y) = \frac{p}{4\pi}\frac{x}{x+y}H(x)H(y)` (cosine-weighted internal kernel).
+
+    Its plane-albedo identity is :math:`2\pi\int_0^1 C_p(x, y)\,dx = 1 - \sqrt{1-p}\,H(y)`.
+    """
+    x = as_float_array(x, "x")
+    y = as_float_array(y, "y", like=x)
+    xp = namespace(x, y)
+    return p / (4 * np.pi) * x / (x + y) * h_exact(x, p, xp) * h_exact(y, p, xp)
+
+
+def _gauss(a: float, b: float, n: int):
+    x, w = np.polynomial.legendre.leggauss(n)
+    return a + (b - a) * (x + 1) / 2, w * (b - a) / 2
+
+
+@lru_cache(maxsize=1)
+def _x_rule_unit(n_dyadic: int = 48, nodes: int = 16):
+    """Dyadic Gauss rule on (0, 1]: resolves H's x log x behaviour at 0."""
+    xs, ws = [], []
+    for j in range(n_dyadic):
+        x, w = _gauss(2.0 ** -(j + 1), 2.0**-j, nodes)
+        xs.append(x)
+        ws.append(w)
+    return np.concatenate(xs), np.concatenate(ws)
+
+
+@lru_cache(maxsize=64)
+def _tables(n: float, p: float):
+    """Per-material constants: x_c, the J(y) table, K(1), rho_1(1, 1), rho = rho_1 / (1 - K)."""
+    x_c = np.sqrt(1.0 - 1.0 / n**2)  # below x_c: total internal reflection, F = 1
+    # [0, x_c]: F = 1, dyadic panels toward 0.
+    xu, wu = _x_rule_unit()
+    x_tir, w_tir = xu * x_c, wu * x_c
+    # [x_c, 1]: F has a square-root kink at x_c; x = x_c + (1 - x_c) v^2 makes it smooth in v.
+    v, wv = _gauss(0.0, 1.0, 64)
+    x_out = x_c + (1 - x_c) * v * v
+    w_out = wv * 2 * (1 - x_c) * v
+    f_out = 1.0 - transmission_cos(x_out, 1.0 / n, NUMPY)
+    xs = np.concatenate([x_tir, x_out])
+    wf = np.concatenate([w_tir, w_out * f_out])
+    hx = h_exact(xs, p, NUMPY)
+
+    def j_of(y):
+        y = np.atleast_1d(y)
+        return (wf * xs * hx / (xs[None, :] + y[:, None])).sum(-1)
+
+    table = IntervalTable(j_of, x_c, 1.0, degree=40)
+    h1 = float(h_exact(np.ones(1), p, NUMPY)[0])
+    k1 = p / 2 * h1 * float(j_of(1.0)[0])
+    rho1 = p * h1 * h1 / (4 * np.pi * n * n * 2.0)
+    return x_c, table, k1, rho1, rho1 / (1.0 - k1)
+
+
+def internal_reflection_K(y: Any, n: float, p: float):
+    r"""Wolff's internal re-reflection :math:`K(y)` for internal cosines ``y`` in
+    :math:`[\sqrt{1 - 1/n^2}, 1]` (docs/reflectance.md section 4.3)."""
+    n = check_real(n, "n", low=1.0, low_inclusive=False)
+    p = check_real(p, "p", low=0.0, high=1.0, low_inclusive=False)
+    y = as_float_array(y, "y")
+    x_c, table, *_ = _tables(n, p)
+    if bool(((y < x_c - 1e-12) | (y > 1 + 1e-12)).any()):
+        raise ValueError(f"y must be an internal cosine in [{x_c:.6g}, 1] for n = {n:g}")
+    xp = namespace(y)
+    return p / 2 * h_exact(y, p, xp) * table(y, xp)
+
+
+@dataclass(frozen=True)
+class Wolff(ReflectanceModel):
+    r"""Wolff's smooth-dielectric diffuse reflectance (seed eqs. 3-4).
+
+    .. math:: f_r = \varrho\, [1 - F(\theta_i, n)]\, [1 - F(\theta_r, n)]
+
+    Parameters
+    ----------
+    n : float
+        Relative refractive index of the dielectric, ``n > 1`` (1.5 glass/plastic, 1.7 the seed).
+    p : float
+        Single-scattering albedo of the sub-surface scatterers, ``0 < p <= 1``.
+    mode : {"constant", "shape", "geometric"}
+        ``"constant"`` (the paper's model): :math:`\varrho` = :attr:`total_albedo`, rho_1 and K at
+        the reference geometry (normal incidence and viewing, docs/reflectance.md 4.5).
+        ``"shape"``: :math:`\varrho = 1` (shape from shading, where the albedo is a free scale).
+        ``"geometric"``: :math:`\varrho = \varrho_1(\mu_i', \mu_r') / (1 - K(\mu_r'))` per
+        direction (not reciprocal: K is taken at the exit direction).
+
+    Notes
+    -----
+    :math:`L_r = 0` at grazing view (:math:`\theta_r = 90^\circ`): the dark, blurred occluding
+    contour of smooth dielectrics. References: Wolff, ECCV 1994 / JOSA A 1994.
+    """
+
+    n: float = 1.5
+    p: float = 0.95
+    mode: str = "constant"
+
+    name = "wolff"
+    needs_azimuth = False
+
+    def __post_init__(self):
+        object.__setattr__(self, "n", check_real(self.n, "n", low=1.0, low_inclusive=False))
+        object.__setattr__(self, "p", check_real(self.p, "p", low=0.0, high=1.0,
+                                                 low_inclusive=False))
+        check_choice(self.mode, "mode", WOLFF_MODES)
+
+    @property
+    def reciprocal(self) -> bool:  # type: ignore[override]
+        return self.mode != "geometric"
+
+    @property
+    def first_order_albedo(self) -> float:
+        r""":math:`\varrho_1` at normal incidence and viewing, in sr^-1."""
+        return _tables(self.n, self.p)[3]
+
+    @property
+    def K(self) -> float:  # noqa: N802 - the paper's symbol
+        """Internal re-reflection fraction K at the reference geometry (y = 1)."""
+        return _tables(self.n, self.p)[2]
+
+    @property
+    def total_albedo(self) -> float:
+        r"""Total diffuse albedo :math:`\varrho = \varrho_1 / (1 - K)` (eq. 4), in sr^-1."""
+        return _tables(self.n, self.p)[4]
+
+    @property
+    def rho(self) -> float:
+        """The scale used by ``"constant"`` and ``"shape"`` modes (``total_albedo`` or 1)."""
+        return 1.0 if self.mode == "shape" else self.total_albedo
+
+    def _brdf(self, cos_i, cos_r, cos_phi, xp):
+        n = self.n
+        t = transmission_cos(cos_i, n, xp) * transmission_cos(cos_r, n, xp)
+        if self.mode != "geometric":
+            return self.rho * t
+        x_c, table, *_ = _tables(n, self.p)
+        p = self.p
+        mi = xp.sqrt(1 - (1 - cos_i * cos_i) / (n * n))
+        mr = xp.sqrt(1 - (1 - cos_r * cos_r) / (n * n))
+        hi, hr = h_exact(mi, p, xp), h_exact(mr, p, xp)
+        rho1 = p * hi * hr / (4 * np.pi * n * n * (mi + mr))
+        k = p / 2 * hr * table(xp.clip(mr, x_c, 1.0), xp)
+        return rho1 / (1 - k) * t
+
+    def _radiance(self, g):
+        if g.xp.name != "numpy" or self.mode == "geometric":
+            return super()._radiance(g)
+        # Fused numpy kernel (numexpr, one multi-threaded pass): the same formula as _brdf,
+        # masked E * rho * T(cos_i) T(cos_r) cos_i, with T from fresnel.transmission_cos.
+        import numexpr as ne
+
+        ci = self._dot_light(g, g.light)
+        cr = self._cos_r(g)
+        dt = ci.dtype.type
+        consts = {"m": dt(self.n**2 - 1), "n2": dt(self.n**2), "two": dt(2), "zero": dt(0)}
+        gi = ne.evaluate("sqrt(ci * ci + m)", local_dict={"ci": ci, **consts})
+        gr = ne.evaluate("sqrt(cr * cr + m)", local_dict={"cr": cr, **consts})
+        k = np.asarray(g.irradiance * self.rho, dtype=ci.dtype)
+        expr = ("where((ci > zero) & (cr > zero), k * ci"
+                " * two * ci * gi * (1 / ((ci + gi) ** 2) + n2 / ((n2 * ci + gi) ** 2))"
+                " * two * cr * gr * (1 / ((cr + gr) ** 2) + n2 / ((n2 * cr + gr) ** 2)), zero)")
+        return ne.evaluate(expr, local_dict={"ci": ci, "cr": cr, "gi": gi, "gr": gr, "k": k,
+                                             **consts})

@@ -1,0 +1,130 @@
+"""The ``sfs`` command line: ``main(argv=None) -> int``.
+
+Exit codes: 0 success, 1 bad input (one line on stderr, no traceback), 2 solver failure.
+Machine output (``--json``) goes to stdout; logs and progress go to stderr. ``datasets_synth`` is
+imported lazily, inside the commands that render.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import reflectance
+from reflectance.registry import model_defaults
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_SOLVER_FAILURE = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises instead of exiting, so ``main`` maps errors to exit code 1."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        raise _BadInput(f"{self.prog}: {message}")
+
+
+class _BadInput(Exception):
+    pass
+
+
+def _versions() -> dict[str, Any]:
+    import importlib.metadata as md
+
+    out: dict[str, Any] = {"sfs": reflectance.__version__, "python": platform.python_version()}
+    for dist in ("numpy", "scipy", "torch", "kornia", "opencv-contrib-python-headless",
+                 "scikit-image", "numexpr"):
+        try:
+            out[dist] = md.version(dist)
+        except md.PackageNotFoundError:
+            out[dist] = None
+    return out
+
+
+def _torch_devices() -> dict[str, Any]:
+    try:
+        import torch
+    except Exception as exc:  # pragma: no cover - torch is a dependency
+        return {"torch": False, "error": str(exc)}
+    cuda = bool(torch.cuda.is_available())
+    return {
+        "cuda": cuda,
+        "cuda_devices": [torch.cuda.get_device_name(i) for i in range(torch.cuda.device_count())]
+        if cuda else [],
+        "mps": bool(getattr(torch.backends, "mps", None) and torch.backends.mps.is_available()),
+    }
+
+
+def info_dict() -> dict[str, Any]:
+    """What ``sfs info --json`` prints: models with parameters and defaults, versions, devices."""
+    from reflectance.registry import _REGISTRY
+
+    models = {}
+    for name in reflectance.available_models():
+        cls = _REGISTRY[name]
+        models[name] = {
+            "class": cls.__name__,
+            "parameters": model_defaults(name),
+            "experimental": bool(getattr(cls, "experimental", False)),
+        }
+    return {"models": models, "versions": _versions(), "devices": _torch_devices(),
+            "machine": {"platform": platform.platform(), "processor": platform.machine()}}
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    info = info_dict()
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return EXIT_OK
+    print(f"sfs {reflectance.__version__}")
+    print("\nReflectance models (name: parameters with defaults):")
+    for name, m in info["models"].items():
+        params = ", ".join(f"{k}={v!r}" for k, v in m["parameters"].items())
+        flag = "  [experimental]" if m["experimental"] else ""
+        print(f"  {name:<18} {m['class']}({params}){flag}")
+    print("\nLibraries:")
+    for k, v in info["versions"].items():
+        print(f"  {k:<32} {v if v is not None else 'not installed'}")
+    d = info["devices"]
+    gpu = ", ".join(d.get("cuda_devices", [])) if d.get("cuda") else "none"
+    print(f"\nTorch GPU: {gpu}" + ("  (MPS available)" if d.get("mps") else ""))
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (subcommands are added by later issues)."""
+    parser = _Parser(prog="sfs", description="Shape from shading, photometric stereo, normal "
+                     "integration and occluding contours under physically based reflectance.")
+    parser.add_argument("--version", action="version", version=f"sfs {reflectance.__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    p_info = sub.add_parser("info", help="models with their parameters, library versions, GPU")
+    p_info.add_argument("--json", action="store_true", help="machine-readable output on stdout")
+    p_info.set_defaults(func=_cmd_info)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``sfs`` command line; returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    except _BadInput as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except SystemExit as exc:  # --help and --version
+        return int(exc.code or 0)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_OK
+    try:
+        return int(args.func(args))
+    except (ValueError, OSError) as exc:
+        print(f"sfs {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
