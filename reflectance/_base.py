@@ -240,6 +240,7 @@ class ReflectanceModel:
                 lv = lv.reshape((-1,) + (1,) * (ci.ndim - 1))
         elif g.multi:
             lv = (v[None] * lgt.reshape((lgt.shape[0],) + (1,) * (v.ndim - 1) + (3,))).sum(-1)
+            lv = lv.reshape((lv.shape[0],) + (1,) * (ci.ndim - lv.ndim) + tuple(lv.shape[1:]))
         else:
             lv = v @ lgt
         ci_c = xp.clip(ci, -1.0, 1.0)

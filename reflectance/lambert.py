@@ -56,6 +56,7 @@ class Lambert(ReflectanceModel):
         out = self._dot_light(g, lgt)
         cr = self._cos_r(g)
         if xp.name == "numpy":
+            out = np.asarray(out)
             np.maximum(out, 0, out=out)
             np.copyto(out, 0, where=cr <= 0)
             return out

@@ -73,7 +73,7 @@ def _x_rule_unit(n_dyadic: int = 48, nodes: int = 16):
 @lru_cache(maxsize=64)
 def _tables(n: float, p: float):
     """Per-material constants: x_c, the J(y) table, K(1), rho_1(1, 1), rho = rho_1 / (1 - K)."""
-    x_c = np.sqrt(1.0 - 1.0 / n**2)  # below x_c: total internal reflection, F = 1
+    x_c = float(np.sqrt(1.0 - 1.0 / n**2))  # below x_c: total internal reflection, F = 1
     # [0, x_c]: F = 1, dyadic panels toward 0.
     xu, wu = _x_rule_unit()
     x_tir, w_tir = xu * x_c, wu * x_c
