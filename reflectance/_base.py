@@ -128,6 +128,12 @@ class ReflectanceModel:
             if bool(((v < -1 - 1e-12) | (v > 1 + 1e-12)).any()):
                 raise ValueError(f"{nm} must be a cosine in [-1, 1]")
         xp = namespace(ci, cr, cp)
+        if xp.name == "torch":
+            import torch
+
+            ci, cr, cp = torch.broadcast_tensors(ci, cr, cp)
+        else:
+            ci, cr, cp = np.broadcast_arrays(ci, cr, cp)
         ci, cr, cp = xp.clip(ci, -1.0, 1.0), xp.clip(cr, -1.0, 1.0), xp.clip(cp, -1.0, 1.0)
         active = (ci > 0) & (cr > 0)
         one = 1 + 0 * ci
@@ -160,7 +166,8 @@ class ReflectanceModel:
         """
         g = self._prepare(normals, light, view, irradiance)
         out = self._radiance(g)
-        if any_nonfinite(out):
+        # One reduction catches a NaN or infinity anywhere in the normals (it propagates).
+        if any_nonfinite(out.sum()):
             raise ValueError("normals must be finite (the radiance came out NaN or infinite)")
         return out
 
@@ -192,10 +199,12 @@ class ReflectanceModel:
         v = unit_directions(view, "view", like=n)
         if v.ndim > 1:
             try:
-                np.broadcast_shapes(tuple(v.shape), tuple(n.shape))
+                ok = np.broadcast_shapes(tuple(v.shape), tuple(n.shape)) == tuple(n.shape)
             except ValueError:
+                ok = False
+            if not ok:
                 raise ShapeError(f"view must have shape (3,) or broadcast to normals "
-                                 f"{tuple(n.shape)}, got {tuple(v.shape)}") from None
+                                 f"{tuple(n.shape)}, got {tuple(v.shape)}")
         e = as_float_array(irradiance, "irradiance", like=n)
         check_finite(e, "irradiance")
         if bool((e < 0).any()):

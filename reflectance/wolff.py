@@ -141,6 +141,9 @@ class Wolff(ReflectanceModel):
 
     name = "wolff"
     needs_azimuth = False
+    # Holding K constant overshoots a lossless medium (p = 1): its hemispherical reflectance
+    # exceeds the transmitted 1 - F(theta_i, n) by 1.04% at n = 1.7, up to 5.3% as n -> 1.01.
+    energy_bound = False
 
     def __post_init__(self):
         object.__setattr__(self, "n", check_real(self.n, "n", low=1.0, low_inclusive=False))
@@ -189,19 +192,50 @@ class Wolff(ReflectanceModel):
     def _radiance(self, g):
         if g.xp.name != "numpy" or self.mode == "geometric":
             return super()._radiance(g)
-        # Fused numpy kernel (numexpr, one multi-threaded pass): the same formula as _brdf,
-        # masked E * rho * T(cos_i) T(cos_r) cos_i, with T from fresnel.transmission_cos.
-        import numexpr as ne
+        return _fused_constant_radiance(g, self.n, self.rho)
 
-        ci = self._dot_light(g, g.light)
-        cr = self._cos_r(g)
-        dt = ci.dtype.type
-        consts = {"m": dt(self.n**2 - 1), "n2": dt(self.n**2), "two": dt(2), "zero": dt(0)}
-        gi = ne.evaluate("sqrt(ci * ci + m)", local_dict={"ci": ci, **consts})
-        gr = ne.evaluate("sqrt(cr * cr + m)", local_dict={"cr": cr, **consts})
-        k = np.asarray(g.irradiance * self.rho, dtype=ci.dtype)
-        expr = ("where((ci > zero) & (cr > zero), k * ci"
-                " * two * ci * gi * (1 / ((ci + gi) ** 2) + n2 / ((n2 * ci + gi) ** 2))"
-                " * two * cr * gr * (1 / ((cr + gr) ** 2) + n2 / ((n2 * cr + gr) ** 2)), zero)")
-        return ne.evaluate(expr, local_dict={"ci": ci, "cr": cr, "gi": gi, "gr": gr, "k": k,
-                                             **consts})
+
+def _transmission_expr(c: str) -> str:
+    """numexpr text of T(c) / 2 = c g (b^2 + n^2 a^2) / (a b)^2, a = c + g, b = n^2 c + g.
+
+    The algebra of :func:`reflectance.fresnel.transmission_cos` over one denominator
+    (T = 2cg [1/a^2 + n^2/b^2]); ``g = sqrt(c^2 + n^2 - 1)`` is real for n > 1.
+    """
+    g = f"sqrt({c} * {c} + m)"
+    return (f"(({c} * {g}) * ((n2 * {c} + {g}) ** 2 + n2 * ({c} + {g}) ** 2)"
+            f" / (({c} + {g}) * (n2 * {c} + {g})) ** 2)")
+
+
+def _fused_constant_radiance(g, n: float, rho: float):
+    """Masked ``E rho T(cos_i) T(cos_r) cos_i`` in one numexpr pass per light (numpy only).
+
+    The cosines are formed inside the pass from the normals' components, so the only memory
+    traffic is reading the normals and writing the image.
+    """
+    import numexpr as ne
+
+    shape = tuple(g.normals.shape[:-1])
+    normals = g.normals if g.normals.ndim > 1 else g.normals[None]  # numexpr needs arrays
+    dt = normals.dtype.type
+    names = {"nx": normals[..., 0], "ny": normals[..., 1], "nz": normals[..., 2],
+             "m": dt(n * n - 1), "n2": dt(n * n), "zero": dt(0)}
+    if g.default_view:
+        cr = "nz"
+    elif g.view.ndim == 1:
+        cr = "(nx * v0 + ny * v1 + nz * v2)"
+        names.update(v0=dt(g.view[0]), v1=dt(g.view[1]), v2=dt(g.view[2]))
+    else:
+        cr = "cr"
+        names["cr"] = np.ascontiguousarray(
+            np.broadcast_to((normals * g.view).sum(-1), normals.shape[:-1]))
+    ci = "(nx * l0 + ny * l1 + nz * l2)"
+    expr = (f"where(({ci} > zero) & ({cr} > zero),"
+            f" k * {ci} * {_transmission_expr(ci)} * {_transmission_expr(cr)}, zero)")
+    lights = g.light.reshape(-1, 3)
+    e = np.broadcast_to(np.asarray(g.irradiance).reshape(-1), (lights.shape[0],))
+    out = np.empty((lights.shape[0],) + normals.shape[:-1], dtype=normals.dtype)
+    for j, (lgt, ej) in enumerate(zip(lights, e, strict=True)):
+        names.update(l0=dt(lgt[0]), l1=dt(lgt[1]), l2=dt(lgt[2]), k=dt(4 * rho * ej))
+        ne.evaluate(expr, local_dict=names, out=out[j])
+    out = out.reshape((lights.shape[0],) + shape)
+    return out if g.multi else out[0]

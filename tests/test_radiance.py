@@ -65,13 +65,18 @@ def test_fast_paths_equal_the_generic_path(model, rng):
     n = random_normals(rng, (64, 48))
     lights = _unit(rng.normal(size=(5, 3)) * 0.5 + [0, 0, 1])
     e = rng.uniform(0.5, 2, 5)
+    views = [(0.0, 0.0, 1.0), _unit([0.2, -0.1, 1.0]),
+             _unit(rng.normal(size=(64, 48, 3)) * 0.2 + [0, 0, 1])]
     for dtype, tol in ((np.float64, 1e-13), (np.float32, 2e-6)):
         nd = n.astype(dtype)
-        g = model._prepare(nd, lights, (0.0, 0.0, 1.0), e)
-        fast = model._radiance(g)
-        generic = ReflectanceModel._radiance(model, g)
-        assert fast.dtype == dtype and generic.dtype == dtype
-        np.testing.assert_allclose(fast, generic, atol=tol * float(np.max(generic)))
+        for view in views:
+            for lgt, ek in ((lights, e), (lights[2], e[2])):
+                g = model._prepare(nd, lgt, view, ek)
+                fast = model._radiance(g)
+                generic = ReflectanceModel._radiance(model, g)
+                assert fast.dtype == dtype and generic.dtype == dtype
+                assert fast.shape == generic.shape
+                np.testing.assert_allclose(fast, generic, atol=tol * float(np.max(generic)))
 
 
 def test_lambert_cos_over_pi_and_attached_shadow():
@@ -191,6 +196,8 @@ def test_gradients_normals_round_trip(rng):
         (dict(normals=[0, 0, 1.0], light=np.ones((2, 2, 3))), ShapeError, "light must have"),
         (dict(normals=[0, 0, 1.0], light=[0, 0, 1], view=[0, 0]), ShapeError, "view must"),
         (dict(normals=np.ones((4, 3)) / np.sqrt(3), light=[0, 0, 1], view=np.ones((3, 3))),
+         ShapeError, "view must have shape"),
+        (dict(normals=np.ones((4, 3)) / np.sqrt(3), light=[0, 0, 1], view=np.ones((2, 4, 3))),
          ShapeError, "view must have shape"),
         (dict(normals=[0, 0, 1.0], light=[0, 0, 1], irradiance=-1.0), ValueError,
          "irradiance must be >= 0"),
