@@ -75,7 +75,7 @@ def main(argv=None) -> int:
             print(f"{backend:<18} {name:<24} {1e3 * t:9.1f} ms  bare {1e3 * base:7.1f} ms  "
                   f"ratio {t / base:6.2f}" + (f"  (goal <= {goal}x)" if goal else ""),
                   file=sys.stderr)
-    print(f"\n| backend | model | time (ms) | bare numpy (ms) | ratio |\n|---|---|---|---|---|")
+    print("\n| backend | model | time (ms) | bare numpy (ms) | ratio |\n|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['backend']} | {r['model']} | {r['time_ms']:.1f} | {r['bare_ms']:.1f} | "
               f"{r['ratio']:.2f} |")

@@ -2,7 +2,8 @@
 
 Lambert, Wolff's smooth-dielectric model, Oren-Nayar and an experimental Wolff-Oren-Nayar; Fresnel
 reflectance; Chandrasekhar's H-function; reflectance maps R(p, q). Every formula is written once and
-runs on numpy arrays and on (differentiable) torch tensors. Conventions: :mod:`reflectance.conventions`.
+runs on numpy arrays and on (differentiable) torch tensors.
+Conventions: :mod:`reflectance.conventions`.
 """
 
 from __future__ import annotations

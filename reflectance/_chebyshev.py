@@ -29,6 +29,15 @@ def chebyshev_coefficients(values: np.ndarray) -> np.ndarray:
     return coef
 
 
+def chop(coef: np.ndarray, rtol: float = 1e-14) -> np.ndarray:
+    """Drop trailing coefficients below ``rtol`` times the largest (per row, over all rows)."""
+    c = np.atleast_2d(coef)
+    scale = np.abs(c).max()
+    keep = np.nonzero((np.abs(c) > rtol * scale).any(axis=0))[0]
+    last = int(keep[-1]) + 1 if keep.size else 1
+    return coef[..., :last]
+
+
 def clenshaw(t, coef, xp):
     """Evaluate ``sum_k coef[k] T_k(t)``; ``coef`` is a sequence of scalars or of arrays like t."""
     b1 = 0 * t
@@ -55,6 +64,8 @@ class DyadicTable:
         x = lo * (t + 3.0) / 2.0  # maps [-1, 1] onto [lo, 2 lo]
         values = f(x.ravel()).reshape(x.shape)
         self.coef = chebyshev_coefficients(values)  # (n_panels, degree + 1)
+        # Per-panel truncation where the series has converged (most panels need far fewer terms).
+        self._lengths = [chop(row).shape[-1] for row in self.coef]
         self.f0 = float(f(np.zeros(1))[0])
         self._torch_cache: dict = {}
 
@@ -80,20 +91,20 @@ class DyadicTable:
         if kmin == kmax:
             # One panel (the usual case: Wolff's internal cosines live in [0.5, 1]).
             t = x * 2.0 ** (kmin + 2) - 3.0
-            val = clenshaw(t, [coef[kmin, j] for j in range(self.degree + 1)], xp)
+            val = clenshaw(t, [coef[kmin, j] for j in range(self._lengths[kmin])], xp)
         elif xp.name == "numpy":
             val = np.empty_like(x)
             xf, kf, vf = x.reshape(-1), k.reshape(-1), val.reshape(-1)
             for s in range(0, xf.size, 1 << 15):  # cache-sized chunks, whole coefficient rows
                 kc = kf[s:s + (1 << 15)]
-                rows = coef[kc]
+                rows = coef[kc, :max(self._lengths)]
                 t = xf[s:s + (1 << 15)] * np.ldexp(1.0, kc + 2).astype(x.dtype) - 3.0
                 vf[s:s + (1 << 15)] = clenshaw(t, rows.T, xp)
         else:
             scale = 2.0 ** (k + 2)
             scale = scale.to(x.dtype) if xp.name == "torch" else scale.astype(x.dtype)
             t = x * scale - 3.0
-            val = clenshaw(t, [xp.take(coef[:, j], k) for j in range(self.degree + 1)], xp)
+            val = clenshaw(t, [xp.take(coef[:, j], k) for j in range(max(self._lengths))], xp)
         return xp.where(tiny, 0 * x + self.f0, val)
 
 
@@ -104,7 +115,7 @@ class IntervalTable:
         self.a, self.b, self.degree = float(a), float(b), degree
         t = chebyshev_nodes(degree)
         x = self.a + (self.b - self.a) * (t + 1.0) / 2.0
-        self.coef = chebyshev_coefficients(f(x))
+        self.coef = chop(chebyshev_coefficients(f(x)))
 
     def __call__(self, x, xp):
         t = (2.0 * x - (self.a + self.b)) / (self.b - self.a)

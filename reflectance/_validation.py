@@ -1,4 +1,7 @@
-"""Input checks shared by every public function: messages name the parameter and what was expected."""
+"""Input checks shared by every public function.
+
+Messages name the parameter and what was expected.
+"""
 
 from __future__ import annotations
 

@@ -17,8 +17,8 @@ Camera frame (DiLiGenT's)::
   order). Because rows grow downward while ``y`` grows upward, ``y_camera = -row`` up to an offset.
 * Orthographic depth ``z`` is the height toward the viewer; perspective depth is the distance along
   the optical axis.
-* Surface gradients: ``p = dz/dx``, ``q = dz/dy`` in the frame above (per pixel), and the unit normal
-  is
+* Surface gradients: ``p = dz/dx``, ``q = dz/dy`` in the frame above (per pixel), and the unit
+  normal is
 
   .. math:: \mathbf n = \frac{(-p, -q, 1)}{\sqrt{1 + p^2 + q^2}} .
 

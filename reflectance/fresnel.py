@@ -8,7 +8,8 @@ inside). With :math:`g = \sqrt{n^2 - \sin^2\theta} = n\cos\theta_t`,
 
     r_\perp = \frac{c - g}{c + g}, \qquad r_\parallel = \frac{n^2 c - g}{n^2 c + g},
 
-:math:`F_\perp = r_\perp^2`, :math:`F_\parallel = r_\parallel^2`, :math:`F = (F_\perp + F_\parallel)/2`.
+:math:`F_\perp = r_\perp^2`, :math:`F_\parallel = r_\parallel^2`,
+:math:`F = (F_\perp + F_\parallel)/2`.
 Total internal reflection (:math:`\sin\theta \ge n`, possible only for ``n < 1``) gives
 :math:`F = 1`. The transmittances are written directly,
 :math:`T_\perp = 4cg/(c+g)^2` and :math:`T_\parallel = 4n^2cg/(n^2c+g)^2`, so that :math:`1 - F`

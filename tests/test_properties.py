@@ -70,7 +70,10 @@ def test_isotropy_and_frame_invariance(model, tn, pn, tl, pl, rot, tv, pv):
 
 
 def directional_hemispherical_reflectance(model, theta_i, n_mu=96, n_phi=64):
-    """int f_r cos(theta_r) d omega_r over the hemisphere (Gauss in cos theta_r, trapezoid in phi)."""
+    """int f_r cos(theta_r) d omega_r over the hemisphere.
+
+    Gauss-Legendre in cos(theta_r), the trapezoid rule in phi.
+    """
     mu, w = np.polynomial.legendre.leggauss(n_mu)
     mu, w = (mu + 1) / 2, w / 2
     phi = np.linspace(0, 2 * np.pi, n_phi, endpoint=False)
