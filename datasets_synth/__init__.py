@@ -1,10 +1,41 @@
 """Synthetic scenes rendered with the models of :mod:`reflectance`, with exact ground truth.
 
-The renderer (surfaces, lights, cameras, noise, anti-aliased silhouettes with sub-pixel
-contours, DiLiGenT export) is issue 3 and not yet here; this package depends on
-:mod:`reflectance` only and is imported by ``sfs.cli`` and ``benchmarks/`` alone.
+Surfaces with exact depth and normals (``sphere``, ``cylinder``, ``ellipsoid``, ``vase``,
+``ripple``, ``peaks``, ``terrain``, ``ramp_with_step``; users' data through ``from_depth`` and
+``from_normals``), light sets, orthographic and perspective cameras, attached and cast shadows,
+sensor noise, anti-aliased silhouettes with a known sub-pixel occluding contour, and I/O (npz +
+JSON, DiLiGenT's folder layout). Depends on :mod:`reflectance` only.
 """
 
 from __future__ import annotations
 
-__all__: list[str] = []
+from .bundle import SceneBundle
+from .cameras import Orthographic, Perspective
+from .io import export_diligent, load, save
+from .lights import DirectionalLights, PointLights, hemisphere, read_lights, ring
+from .noise import SensorNoise
+from .render import SHADOW_MODES, render
+from .scenes import (
+    Scene,
+    available_scenes,
+    cylinder,
+    ellipsoid,
+    from_depth,
+    from_normals,
+    get_scene,
+    peaks,
+    ramp_with_step,
+    ripple,
+    sphere,
+    terrain,
+    vase,
+)
+from .shadows import cast_shadow_mask
+
+__all__ = [
+    "sphere", "cylinder", "ellipsoid", "vase", "ripple", "peaks", "terrain", "ramp_with_step",
+    "from_depth", "from_normals", "get_scene", "available_scenes", "render", "save", "load",
+    "export_diligent", "Scene", "SceneBundle", "Orthographic", "Perspective",
+    "DirectionalLights", "PointLights", "ring", "hemisphere", "read_lights", "SensorNoise",
+    "SHADOW_MODES", "cast_shadow_mask",
+]

@@ -8,7 +8,7 @@ Conventions: :mod:`reflectance.conventions`.
 
 from __future__ import annotations
 
-from ._base import ReflectanceModel, check_normals
+from ._base import ReflectanceModel, check_normals, local_cosines
 from ._validation import ShapeError
 from .conventions import gradients_to_normals, normals_to_gradients
 from .fresnel import fresnel, fresnel_components, fresnel_transmission
@@ -26,5 +26,5 @@ __all__ = [
     "fresnel", "fresnel_components", "fresnel_transmission", "h_function", "H_METHODS",
     "Lambert", "Wolff", "WOLFF_MODES", "OrenNayar", "OREN_NAYAR_VARIANTS", "WolffOrenNayar",
     "ReflectanceModel", "ReflectanceMap", "get_model", "register_model", "available_models",
-    "gradients_to_normals", "normals_to_gradients", "check_normals", "ShapeError", "__version__",
+    "gradients_to_normals", "normals_to_gradients", "check_normals", "local_cosines", "ShapeError", "__version__",
 ]

@@ -23,7 +23,7 @@ from ._validation import (
     unit_directions,
 )
 
-__all__ = ["ReflectanceModel", "check_normals"]
+__all__ = ["ReflectanceModel", "check_normals", "local_cosines"]
 
 _DEFAULT_VIEW = (0.0, 0.0, 1.0)
 # Sine products below this are treated as "an angle is zero": the azimuth is undefined there and
@@ -58,6 +58,49 @@ def _sample_unit_check(n: Any) -> None:
     flat = n.reshape(-1, 3)
     step = max(1, flat.shape[0] // 4096)
     check_normals(flat[::step], "normals")
+
+
+def azimuth_cosine(lv, cos_i, cos_r, xp):
+    """cos(phi) = (l.v - cos_i cos_r) / (sin_i sin_r), the angle between the projections of l and v
+    on the tangent plane (1 when light and viewer are on the same side of the normal).
+
+    Where an angle is zero the azimuth is undefined and 1 is returned, with a finite gradient.
+    """
+    ci_c = xp.clip(cos_i, -1.0, 1.0)
+    cr_c = xp.clip(cos_r, -1.0, 1.0)
+    s2 = (1 - ci_c * ci_c) * (1 - cr_c * cr_c)
+    small = s2 <= _TINY
+    den = xp.sqrt(xp.where(small, 1 + 0 * s2, s2))
+    cphi = xp.where(small, 1 + 0 * s2, (lv - ci_c * cr_c) / den)
+    return xp.clip(cphi, -1.0, 1.0)
+
+
+def local_cosines(normals: Any, light: Any, view: Any = _DEFAULT_VIEW):
+    """``(cos_i, cos_r, cos_phi)`` for directions that vary per point.
+
+    Parameters
+    ----------
+    normals : array_like or Tensor, shape (..., 3)
+        Unit normals.
+    light, view : array_like or Tensor, shape (3,) or broadcastable to ``normals``
+        Unit directions toward the light and the viewer (for example per-pixel directions of a
+        point light or a perspective camera); normalised here.
+
+    Returns
+    -------
+    cos_i, cos_r, cos_phi : arrays of the broadcast shape without the last axis, ready for
+        ``model.brdf``. Radiance is then ``E * model.brdf(cos_i, cos_r, cos_phi) * max(cos_i, 0)``.
+    """
+    n = as_float_array(normals, "normals")
+    check_shape(n, "*,3", "normals")
+    check_finite(n, "normals")
+    lgt = unit_directions(light, "light", like=n)
+    v = unit_directions(view, "view", like=n)
+    xp = namespace(n, lgt, v)
+    ci = (n * lgt).sum(-1)
+    cr = (n * v).sum(-1)
+    lv = (lgt * v).sum(-1)
+    return ci, cr, azimuth_cosine(lv, ci, cr, xp)
 
 
 @dataclass(frozen=True)
@@ -252,13 +295,7 @@ class ReflectanceModel:
             lv = lv.reshape((lv.shape[0],) + (1,) * (ci.ndim - lv.ndim) + tuple(lv.shape[1:]))
         else:
             lv = v @ lgt
-        ci_c = xp.clip(ci, -1.0, 1.0)
-        cr_c = xp.clip(cr, -1.0, 1.0)
-        s2 = (1 - ci_c * ci_c) * (1 - cr_c * cr_c)
-        small = s2 <= _TINY
-        den = xp.sqrt(xp.where(small, 1 + 0 * s2, s2))
-        cphi = xp.where(small, 1 + 0 * s2, (lv - ci_c * cr_c) / den)
-        return ci, cr, xp.clip(cphi, -1.0, 1.0)
+        return ci, cr, azimuth_cosine(lv, ci, cr, xp)
 
     def _radiance(self, g: _Geometry):
         """Generic path: masked ``E * f_r * cos_i``; models may override with a fused kernel."""

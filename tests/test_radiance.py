@@ -236,3 +236,15 @@ def test_brdf_bad_input():
         Lambert().brdf(1.5, 0.5)
     with pytest.raises(ValueError, match="cos_phi must be finite"):
         OrenNayar().brdf(0.5, 0.5, np.nan)
+
+
+def test_local_cosines_match_radiance(rng):
+    from reflectance import local_cosines
+
+    n = random_normals(rng, (20, 20))
+    light = _unit(rng.normal(size=(20, 20, 3)) * 0.3 + [0.2, 0, 1])  # per-pixel directions
+    view = _unit([0.1, 0.2, 1.0])
+    ci, cr, cp = local_cosines(n, light, view)
+    for model in MODELS:
+        got = model.brdf(ci, cr, cp) * np.maximum(ci, 0)
+        np.testing.assert_allclose(got, _reference_radiance(model, n, light, view), atol=1e-13)

@@ -1,0 +1,50 @@
+"""Cameras: orthographic (the default) and perspective with a 3x3 intrinsic matrix K.
+
+K follows OpenCV: ``[u, v, 1]^T ~ K [X, Y_down, Z_forward]^T`` with ``u`` the column and ``v`` the
+row. The library's camera frame (:mod:`reflectance.conventions`) is the same with y and z
+flipped (y up, z toward the viewer); perspective depth is the positive distance along the
+optical axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Orthographic", "Perspective", "as_camera"]
+
+
+@dataclass(frozen=True)
+class Orthographic:
+    """Orthographic projection along -z; the view direction is (0, 0, 1) everywhere."""
+
+    def to_dict(self) -> dict:
+        return {"type": "orthographic"}
+
+
+@dataclass(frozen=True)
+class Perspective:
+    """Pinhole camera with intrinsics ``K`` (3, 3)."""
+
+    K: np.ndarray
+
+    def __init__(self, K: Any):
+        K = np.asarray(K, dtype=float)
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 \
+                or abs(np.linalg.det(K)) < 1e-12:
+            raise ValueError(f"K must be a finite 3x3 intrinsic matrix with fx, fy > 0; got {K}")
+        object.__setattr__(self, "K", K)
+
+    def to_dict(self) -> dict:
+        return {"type": "perspective", "K": self.K.tolist()}
+
+
+def as_camera(camera: Any):
+    """None (orthographic), a camera, or a 3x3 K (perspective)."""
+    if camera is None:
+        return Orthographic()
+    if isinstance(camera, (Orthographic, Perspective)):
+        return camera
+    return Perspective(camera)

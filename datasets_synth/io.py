@@ -1,0 +1,127 @@
+"""Saving and loading bundles (npz + JSON sidecar), and export to DiLiGenT's folder layout."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .bundle import SceneBundle
+from .lights import DirectionalLights, PointLights
+
+__all__ = ["save", "load", "export_diligent"]
+
+_ARRAYS = ("images", "normals", "depth", "mask", "coverage")
+
+
+def _paths(path: str | Path) -> tuple[Path, Path]:
+    p = Path(path)
+    if p.suffix in (".npz", ".json"):
+        p = p.with_suffix("")
+    return p.with_suffix(".npz"), p.with_suffix(".json")
+
+
+def save(bundle: SceneBundle, path: str | Path) -> Path:
+    """Write ``path.npz`` (arrays) and ``path.json`` (model, camera, lights, provenance).
+
+    The round trip through :func:`load` is lossless. Returns the npz path.
+    """
+    if not isinstance(bundle, SceneBundle):
+        raise ValueError(f"bundle must be a SceneBundle, got {type(bundle).__name__}")
+    npz, js = _paths(path)
+    npz.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {k: getattr(bundle, k) for k in _ARRAYS}
+    light = bundle.lights
+    if isinstance(light, DirectionalLights):
+        arrays["light_directions"] = light.directions
+    else:
+        arrays["light_positions"] = light.positions
+    arrays["light_intensities"] = light.intensities
+    for i, c in enumerate(bundle.contour):
+        arrays[f"contour_{i:04d}"] = np.asarray(c)
+    np.savez_compressed(npz, **arrays)
+    meta = {"format": "sfs-bundle/1", "model": bundle.model, "camera": bundle.camera,
+            "lights": "directional" if isinstance(light, DirectionalLights) else "point",
+            "n_contours": len(bundle.contour), "provenance": bundle.provenance}
+    js.write_text(json.dumps(meta, indent=2) + "\n")
+    return npz
+
+
+def load(path: str | Path) -> SceneBundle:
+    """Read a bundle written by :func:`save` (give either file, or the common stem)."""
+    npz, js = _paths(path)
+    try:
+        meta = json.loads(js.read_text())
+        data = np.load(npz, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"cannot read bundle {npz} / {js}: {exc}") from None
+    if meta.get("format") != "sfs-bundle/1":
+        raise ValueError(f"{js} is not an sfs bundle (format {meta.get('format')!r})")
+    with data:
+        arrays = {k: data[k] for k in _ARRAYS}
+        if meta["lights"] == "directional":
+            lights = DirectionalLights(data["light_directions"], data["light_intensities"])
+            object.__setattr__(lights, "directions", data["light_directions"])
+        else:
+            lights = PointLights(data["light_positions"], data["light_intensities"])
+        contour = [data[f"contour_{i:04d}"] for i in range(meta["n_contours"])]
+    return SceneBundle(**arrays, contour=contour, lights=lights, model=meta["model"],
+                       camera=meta["camera"], provenance=meta["provenance"])
+
+
+def export_diligent(bundle: SceneBundle, folder: str | Path) -> Path:
+    """Write ``bundle`` in DiLiGenT's folder layout, for the same readers as the real data.
+
+    Files: ``001.png ...`` (16-bit RGB; grey images are replicated), ``filenames.txt``,
+    ``light_directions.txt`` (or ``light_positions.txt`` for point lights),
+    ``light_intensities.txt``, ``mask.png``, ``Normal_gt.mat`` (key ``Normal_gt``),
+    ``Depth_gt.mat`` (key ``Depth_gt``, NaN outside the mask), ``K.txt`` for a perspective camera,
+    ``contour.json`` and ``bundle.json`` (model, camera, provenance).
+
+    The PNGs hold ``round(images * s)`` with one scale ``s = 65535 / max(images)``, and the
+    intensities file holds ``intensity * s / 65535``, so ``png / 65535 / intensity`` is the
+    radiance per unit irradiance, as with DiLiGenT's own files.
+    """
+    import cv2
+    from scipy.io import savemat
+
+    if not isinstance(bundle, SceneBundle):
+        raise ValueError(f"bundle must be a SceneBundle, got {type(bundle).__name__}")
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    imgs = np.asarray(bundle.images, dtype=np.float64)
+    peak = float(np.max(imgs)) if imgs.size else 0.0
+    scale = 65535.0 / peak if peak > 0 else 1.0
+    names = []
+    for k in range(imgs.shape[0]):
+        im = imgs[k]
+        rgb = np.repeat(im[..., None], 3, axis=-1) if im.ndim == 2 else im
+        if rgb.shape[-1] != 3:
+            raise ValueError(f"images must be grey or RGB to export, got {rgb.shape[-1]} channels")
+        q = np.clip(np.rint(rgb * scale), 0, 65535).astype(np.uint16)
+        name = f"{k + 1:03d}.png"
+        if not cv2.imwrite(str(out / name), q[..., ::-1]):  # OpenCV writes BGR
+            raise OSError(f"cannot write {out / name}")
+        names.append(name)
+    (out / "filenames.txt").write_text("\n".join(names) + "\n")
+    light = bundle.lights
+    e = light.intensities
+    e_rgb = np.repeat(e[:, None], 3, axis=1) if e.ndim == 1 else e
+    np.savetxt(out / "light_intensities.txt", e_rgb * scale / 65535.0, fmt="%.10g")
+    if isinstance(light, DirectionalLights):
+        np.savetxt(out / "light_directions.txt", light.directions, fmt="%.10f")
+    else:
+        np.savetxt(out / "light_positions.txt", light.positions, fmt="%.10g")
+    cv2.imwrite(str(out / "mask.png"), bundle.mask.astype(np.uint8) * 255)
+    savemat(out / "Normal_gt.mat", {"Normal_gt": bundle.normals})
+    savemat(out / "Depth_gt.mat", {"Depth_gt": bundle.depth})
+    if bundle.K is not None:
+        np.savetxt(out / "K.txt", bundle.K, fmt="%.10g")
+    (out / "contour.json").write_text(json.dumps([np.asarray(c).tolist()
+                                                  for c in bundle.contour]) + "\n")
+    meta: dict[str, Any] = {"model": bundle.model, "camera": bundle.camera,
+                            "provenance": bundle.provenance, "png_scale": scale}
+    (out / "bundle.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return out
