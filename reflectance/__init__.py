@@ -26,5 +26,6 @@ __all__ = [
     "fresnel", "fresnel_components", "fresnel_transmission", "h_function", "H_METHODS",
     "Lambert", "Wolff", "WOLFF_MODES", "OrenNayar", "OREN_NAYAR_VARIANTS", "WolffOrenNayar",
     "ReflectanceModel", "ReflectanceMap", "get_model", "register_model", "available_models",
-    "gradients_to_normals", "normals_to_gradients", "check_normals", "local_cosines", "ShapeError", "__version__",
+    "gradients_to_normals", "normals_to_gradients", "check_normals", "local_cosines",
+    "ShapeError", "__version__",
 ]
