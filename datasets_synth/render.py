@@ -8,6 +8,7 @@ stratified sub-samples (background contributes 0), so ``coverage`` is the anti-a
 from __future__ import annotations
 
 import datetime as _dt
+import json
 from typing import Any
 
 import numpy as np
@@ -196,6 +197,7 @@ def render(scene: Scene | str, model: Any, lights: Any, *, camera: Any = None,
         "clean_max": clean_max,
         "device": None if device is None else str(device),
     }
+    provenance = json.loads(json.dumps(provenance))  # plain JSON types: lossless round trips
     return SceneBundle(
         images=images, normals=normals, depth=depth, mask=mask, coverage=coverage,
         contour=contour, lights=lights, model=model.to_dict(),

@@ -17,8 +17,13 @@ __all__ = ["cast_shadow_mask"]
 _LOW = -1e300  # "no surface": never occludes
 
 
-def _lerp_valid(a: np.ndarray, pos: np.ndarray) -> np.ndarray:
-    """``a`` at fractional indices ``pos`` (linear; the valid neighbour where one is missing)."""
+def _lerp_valid(a: np.ndarray, pos: np.ndarray, *, one_sided: bool) -> np.ndarray:
+    """``a`` at fractional indices ``pos`` by linear interpolation.
+
+    Where a neighbour is missing: the other one if ``one_sided`` (for the horizon, a maximum over
+    a region), else missing (for the surface: a silhouette pixel's neighbour must not be taken
+    for an occluder at a point beyond the silhouette).
+    """
     n = a.shape[0]
     i0 = np.floor(pos).astype(int)
     w = pos - i0
@@ -27,7 +32,7 @@ def _lerp_valid(a: np.ndarray, pos: np.ndarray) -> np.ndarray:
     a0 = np.where(ok0, a[np.clip(i0, 0, n - 1)], _LOW)
     a1 = np.where(ok1, a[np.clip(i0 + 1, 0, n - 1)], _LOW)
     both = (a0 > _LOW) & (a1 > _LOW)
-    return np.where(both, (1 - w) * a0 + w * a1, np.maximum(a0, a1))
+    return np.where(both, (1 - w) * a0 + w * a1, np.maximum(a0, a1) if one_sided else _LOW)
 
 
 def cast_shadow_mask(height: np.ndarray, direction, *, tol: float = 1e-6) -> np.ndarray:
@@ -65,7 +70,8 @@ def cast_shadow_mask(height: np.ndarray, direction, *, tol: float = 1e-6) -> np.
     prev = None
     for c in cols:
         if prev is not None:
-            ahead = np.maximum(_lerp_valid(z[:, prev], rows), _lerp_valid(horizon[:, prev], rows))
+            ahead = np.maximum(_lerp_valid(z[:, prev], rows, one_sided=False),
+                               _lerp_valid(horizon[:, prev], rows, one_sided=True))
             horizon[:, c] = np.where(ahead > _LOW, ahead - rise, _LOW)
         prev = c
     shadow = (z > _LOW) & (horizon > z + tol)

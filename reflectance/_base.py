@@ -16,9 +16,9 @@ import numpy as np
 from ._backend import is_torch, namespace
 from ._validation import (
     ShapeError,
-    any_nonfinite,
     as_float_array,
     check_finite,
+    check_finite_fast,
     check_shape,
     unit_directions,
 )
@@ -29,6 +29,19 @@ _DEFAULT_VIEW = (0.0, 0.0, 1.0)
 # Sine products below this are treated as "an angle is zero": the azimuth is undefined there and
 # every model's azimuthal terms vanish, so cos(phi) = 1 is used with a finite gradient.
 _TINY = 1e-12
+
+
+def _normals_array(normals: Any, *others: Any):
+    """Normals as a float array; numpy normals become a tensor (same float dtype) when any of
+    ``others`` is a tensor, on that tensor's device."""
+    n = as_float_array(normals, "normals")
+    if not is_torch(n):
+        like = next((a for a in others if is_torch(a)), None)
+        if like is not None:
+            import torch
+
+            n = torch.as_tensor(n, device=like.device)
+    return n
 
 
 def check_normals(normals: Any, name: str = "normals", *, atol: float = 1e-3,
@@ -91,12 +104,12 @@ def local_cosines(normals: Any, light: Any, view: Any = _DEFAULT_VIEW):
     cos_i, cos_r, cos_phi : arrays of the broadcast shape without the last axis, ready for
         ``model.brdf``. Radiance is then ``E * model.brdf(cos_i, cos_r, cos_phi) * max(cos_i, 0)``.
     """
-    n = as_float_array(normals, "normals")
+    n = _normals_array(normals, light, view)
     check_shape(n, "*,3", "normals")
     check_finite(n, "normals")
     lgt = unit_directions(light, "light", like=n)
     v = unit_directions(view, "view", like=n)
-    xp = namespace(n, lgt, v)
+    xp = namespace(n)
     ci = (n * lgt).sum(-1)
     cr = (n * v).sum(-1)
     lv = (lgt * v).sum(-1)
@@ -208,11 +221,7 @@ class ReflectanceModel:
             normal faces away from the viewer.
         """
         g = self._prepare(normals, light, view, irradiance)
-        out = self._radiance(g)
-        # One reduction catches a NaN or infinity anywhere in the normals (it propagates).
-        if any_nonfinite(out.sum()):
-            raise ValueError("normals must be finite (the radiance came out NaN or infinite)")
-        return out
+        return self._radiance(g)
 
     def reflectance_map(self, light: Any, view: Any = _DEFAULT_VIEW, irradiance: float = 1.0):
         """Horn's reflectance map R(p, q) of this model (a :class:`ReflectanceMap`)."""
@@ -222,15 +231,13 @@ class ReflectanceModel:
 
     # ---------------------------------------------------------------- shared machinery
     def _prepare(self, normals, light, view, irradiance) -> _Geometry:
-        n = as_float_array(normals, "normals")
+        n = _normals_array(normals, light, view, irradiance)
         check_shape(n, "*,3", "normals")
         if n.shape[:-1] and 0 in n.shape[:-1]:
             raise ShapeError(f"normals must not be empty, got shape {tuple(n.shape)}")
+        check_finite_fast(n, "normals")
         _sample_unit_check(n)
-        xp = namespace(n, light, view, irradiance)
-        if xp.name == "torch" and not is_torch(n):
-            like = next(a for a in (light, view, irradiance) if is_torch(a))
-            n = as_float_array(n, "normals", like=like)
+        xp = namespace(n)
         lgt = unit_directions(light, "light", like=n)
         if lgt.ndim not in (1, 2):
             raise ShapeError(f"light must have shape (3,) or (K, 3), got {tuple(lgt.shape)}")

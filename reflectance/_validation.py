@@ -61,12 +61,12 @@ def as_float_array(x: Any, name: str, *, like: Any = None):
     if is_torch(x):
         import torch
 
+        if like is not None and is_torch(like):
+            return x.to(device=like.device, dtype=like.dtype)
         if not torch.is_floating_point(x):
             x = x.to(torch.float64)
         elif x.dtype == torch.float16 or x.dtype == torch.bfloat16:
             x = x.to(torch.float32)
-        if like is not None and is_torch(like):
-            x = x.to(device=like.device)
         return x
     if like is not None and is_torch(like):
         import torch
@@ -129,6 +129,24 @@ def check_finite(x: Any, name: str) -> None:
     """Raise ``ValueError`` naming ``name`` when ``x`` holds NaN or infinity."""
     if any_nonfinite(x):
         raise ValueError(f"{name} must be finite (it contains NaN or infinity)")
+
+
+def check_finite_fast(x: Any, name: str) -> None:
+    """:func:`check_finite` by one reduction (a NaN or infinity anywhere makes the sum
+    non-finite); for large arrays of bounded values such as unit normals."""
+    if is_torch(x):
+        bad = not bool(torch_isfinite_sum(x))
+    else:
+        with np.errstate(over="ignore", invalid="ignore"):
+            bad = not np.isfinite(np.add.reduce(x, axis=None, dtype=np.float64))
+    if bad:
+        raise ValueError(f"{name} must be finite (it contains NaN or infinity)")
+
+
+def torch_isfinite_sum(x):
+    import torch
+
+    return torch.isfinite(x.sum(dtype=torch.float64))
 
 
 def unit_directions(v: Any, name: str, *, like: Any = None, pattern: str = "*,3"):

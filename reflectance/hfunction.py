@@ -86,7 +86,7 @@ def _h_quadrature(mu: np.ndarray, p: float) -> np.ndarray:
 
 @lru_cache(maxsize=64)
 def _table(p: float) -> DyadicTable:
-    return DyadicTable(lambda x: _h_quadrature(x, p), n_panels=40, degree=20)
+    return DyadicTable(lambda x: _h_quadrature(x, p), n_panels=60, degree=20)
 
 
 @lru_cache(maxsize=64)

@@ -97,10 +97,15 @@ def _tables(n: float, p: float):
     return x_c, table, k1, rho1, rho1 / (1.0 - k1)
 
 
+# K(y)'s Chebyshev table on [x_c, 1] loses accuracy as x_c -> 0 (n -> 1): the integrand's
+# singularity at y = 0 approaches the interval (1e-13 at n = 1.01, 1e-9 at n = 1.001).
+_N_MIN_TABLE = 1.01
+
+
 def internal_reflection_K(y: Any, n: float, p: float):
     r"""Wolff's internal re-reflection :math:`K(y)` for internal cosines ``y`` in
-    :math:`[\sqrt{1 - 1/n^2}, 1]` (docs/reflectance.md section 4.3)."""
-    n = check_real(n, "n", low=1.0, low_inclusive=False)
+    :math:`[\sqrt{1 - 1/n^2}, 1]` (docs/reflectance.md section 4.3); ``n >= 1.01``."""
+    n = check_real(n, "n", low=_N_MIN_TABLE)
     p = check_real(p, "p", low=0.0, high=1.0, low_inclusive=False)
     y = as_float_array(y, "y")
     x_c, table, *_ = _tables(n, p)
@@ -150,6 +155,8 @@ class Wolff(ReflectanceModel):
         object.__setattr__(self, "p", check_real(self.p, "p", low=0.0, high=1.0,
                                                  low_inclusive=False))
         check_choice(self.mode, "mode", WOLFF_MODES)
+        if self.mode == "geometric" and self.n < _N_MIN_TABLE:
+            raise ValueError(f"n must be >= {_N_MIN_TABLE} for mode='geometric', got {self.n:g}")
 
     @property
     def reciprocal(self) -> bool:  # type: ignore[override]

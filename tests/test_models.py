@@ -227,6 +227,7 @@ def test_wolff_oren_nayar_limits(rng):
         (lambda: OrenNayar(sigma=-0.1), "sigma must be in"),
         (lambda: OrenNayar(variant="fast"), "variant must be one of"),
         (lambda: WolffOrenNayar(n=1.0), "n must be > 1"),
+        (lambda: Wolff(n=1.005, mode="geometric"), "n must be >= 1.01 for mode='geometric'"),
         (lambda: WolffOrenNayar(sigma=np.inf), "sigma must be finite"),
     ],
 )

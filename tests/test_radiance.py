@@ -213,14 +213,35 @@ def test_bad_input(kwargs, exc, match):
             model.radiance(**kwargs)
 
 
-def test_nan_normal_anywhere_is_caught(rng):
-    n = random_normals(rng, (50, 50))
-    n[17, 33] = np.nan  # not in the sampled subset of the unit check
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_nonfinite_normal_anywhere_is_caught(rng, bad):
+    n = random_normals(rng, (100, 100))
+    n[17, 33] = [bad, 0.0, 1.0]  # not in the sampled subset of the unit check
     for model in MODELS:
         with pytest.raises(ValueError, match="normals must be finite"):
-            model.radiance(n, [0, 0, 1])
+            model.radiance(n, [0.3, 0, 1])
         with pytest.raises(ValueError, match="normals must be finite"):
-            model.radiance(torch.tensor(n), [0, 0, 1])
+            model.radiance(torch.tensor(n), [0.3, 0, 1])
+
+
+def test_large_irradiance_float32_is_not_mistaken_for_nan(rng):
+    n = random_normals(rng, (100, 100)).astype(np.float32)
+    out = Lambert().radiance(n, [0, 0, 1], irradiance=1e36)
+    assert out.dtype == np.float32 and np.isfinite(out).all()
+
+
+def test_mixed_backends_keep_the_normals_dtype(rng):
+    n = random_normals(rng, (5, 4))
+    e = torch.tensor([1.0, 2.0], dtype=torch.float32, requires_grad=True)
+    lights = np.array([[0, 0, 1.0], [0.3, 0, 1]])
+    out = Wolff().radiance(n, lights, irradiance=e)
+    assert out.dtype == torch.float64
+    np.testing.assert_allclose(out.detach().numpy(), Wolff().radiance(n, lights, irradiance=[1, 2]),
+                               atol=1e-15)
+    out.sum().backward()
+    assert torch.isfinite(e.grad).all()
+    out32 = Wolff().radiance(n, torch.tensor(lights, dtype=torch.float32))
+    assert out32.dtype == torch.float64
 
 
 def test_check_normals():
@@ -245,6 +266,8 @@ def test_local_cosines_match_radiance(rng):
     light = _unit(rng.normal(size=(20, 20, 3)) * 0.3 + [0.2, 0, 1])  # per-pixel directions
     view = _unit([0.1, 0.2, 1.0])
     ci, cr, cp = local_cosines(n, light, view)
+    ct = local_cosines(n, torch.tensor(light), view)  # a tensor anywhere gives torch
+    np.testing.assert_allclose(ct[2].numpy(), cp, atol=1e-15)
     for model in MODELS:
         got = model.brdf(ci, cr, cp) * np.maximum(ci, 0)
         np.testing.assert_allclose(got, _reference_radiance(model, n, light, view), atol=1e-13)
