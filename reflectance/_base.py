@@ -235,8 +235,7 @@ class ReflectanceModel:
         check_shape(n, "*,3", "normals")
         if n.shape[:-1] and 0 in n.shape[:-1]:
             raise ShapeError(f"normals must not be empty, got shape {tuple(n.shape)}")
-        check_finite_fast(n, "normals")
-        _sample_unit_check(n)
+        _sample_unit_check(n)  # finiteness: checked on n . l by the radiance paths
         xp = namespace(n)
         lgt = unit_directions(light, "light", like=n)
         if lgt.ndim not in (1, 2):
@@ -269,12 +268,21 @@ class ReflectanceModel:
 
     @staticmethod
     def _dot_light(g: _Geometry, vec3):
-        """``normals . light`` with shape (...) or (K, ...)."""
+        """``normals . light`` with shape (...) or (K, ...), checked finite.
+
+        With finite light vectors, a NaN or infinity in any normal makes its dot product
+        non-finite (NaN * 0 is NaN), so checking one light's row checks all the normals at a
+        third of the cost of checking them directly.
+        """
         n, lgt = g.normals, vec3
         if lgt.ndim == 1:
-            return n @ lgt
+            out = n @ lgt
+            check_finite_fast(out, "normals")
+            return out
         flat = n.reshape(-1, 3)
-        return (lgt @ flat.T).reshape((lgt.shape[0],) + tuple(n.shape[:-1]))
+        out = (lgt @ flat.T).reshape((lgt.shape[0],) + tuple(n.shape[:-1]))
+        check_finite_fast(out[0], "normals")
+        return out
 
     @staticmethod
     def _cos_r(g: _Geometry):

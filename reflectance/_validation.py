@@ -132,21 +132,15 @@ def check_finite(x: Any, name: str) -> None:
 
 
 def check_finite_fast(x: Any, name: str) -> None:
-    """:func:`check_finite` by one reduction (a NaN or infinity anywhere makes the sum
-    non-finite); for large arrays of bounded values such as unit normals."""
+    """:func:`check_finite` by one reduction: a NaN or infinity anywhere makes the sum
+    non-finite. For large arrays of bounded values (unit normals, their dot products)."""
     if is_torch(x):
-        bad = not bool(torch_isfinite_sum(x))
+        bad = not bool(x.sum().isfinite())
     else:
         with np.errstate(over="ignore", invalid="ignore"):
-            bad = not np.isfinite(np.add.reduce(x, axis=None, dtype=np.float64))
-    if bad:
-        raise ValueError(f"{name} must be finite (it contains NaN or infinity)")
-
-
-def torch_isfinite_sum(x):
-    import torch
-
-    return torch.isfinite(x.sum(dtype=torch.float64))
+            bad = not np.isfinite(np.add.reduce(x, axis=None))
+    if bad:  # the sum may merely have overflowed: decide exactly (off the hot path)
+        check_finite(x, name)
 
 
 def unit_directions(v: Any, name: str, *, like: Any = None, pattern: str = "*,3"):

@@ -34,7 +34,7 @@ import numpy as np
 from ._backend import NUMPY, namespace
 from ._base import ReflectanceModel
 from ._chebyshev import IntervalTable
-from ._validation import as_float_array, check_choice, check_real
+from ._validation import as_float_array, check_choice, check_finite_fast, check_real
 from .fresnel import transmission_cos
 from .hfunction import h_exact
 
@@ -221,6 +221,7 @@ def _fused_constant_radiance(g, n: float, rho: float):
     """
     import numexpr as ne
 
+    check_finite_fast(g.normals, "normals")  # the kernel's mask would hide a NaN
     shape = tuple(g.normals.shape[:-1])
     normals = g.normals if g.normals.ndim > 1 else g.normals[None]  # numexpr needs arrays
     dt = normals.dtype.type

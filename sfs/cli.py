@@ -94,6 +94,90 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _parse_value(text: str) -> Any:
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    return text
+
+
+def _parse_params(items: Sequence[str] | None, flag: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{flag} expects k=v, got {item!r}")
+        out[key.strip()] = _parse_value(value.strip())
+    return out
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    try:
+        h, w = (int(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--size expects H,W (two integers), got {text!r}") from None
+    if h <= 0 or w <= 0:
+        raise ValueError(f"--size must be positive, got {text!r}")
+    return h, w
+
+
+def parse_lights(spec: str):
+    """``ring:N[:slant_deg]`` | ``hemisphere:N`` | a DiLiGenT light file or folder | ``x,y,z``."""
+    import math
+    from pathlib import Path
+
+    import datasets_synth as ds
+
+    head, _, rest = spec.partition(":")
+    try:
+        if head == "ring":
+            parts = rest.split(":")
+            slant = math.radians(float(parts[1])) if len(parts) > 1 else math.radians(30)
+            return ds.ring(int(parts[0]), slant)
+        if head == "hemisphere":
+            return ds.hemisphere(int(rest))
+    except (ValueError, IndexError):
+        raise ValueError(f"--lights {spec!r}: expected ring:N[:slant_deg] or hemisphere:N")\
+            from None
+    if Path(spec).exists():
+        return ds.read_lights(spec)
+    try:
+        xyz = [float(v) for v in spec.split(",")]
+    except ValueError:
+        xyz = []
+    if len(xyz) != 3:
+        raise ValueError(f"--lights {spec!r}: expected ring:N[:slant_deg], hemisphere:N, a light "
+                         "file or x,y,z")
+    return ds.DirectionalLights(xyz)
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    import datasets_synth as ds  # the CLI joins the layers, lazily
+
+    scene_params = _parse_params(args.scene_param, "--scene-param")
+    if args.scene == "terrain" and args.seed is not None:
+        scene_params.setdefault("rng", args.seed)
+    scene = ds.get_scene(args.scene, shape=_parse_size(args.size), **scene_params)
+    model = reflectance.get_model(args.model, **_parse_params(args.param, "--param"))
+    lights = parse_lights(args.lights)
+    bundle = ds.render(scene, model, lights, shadows=args.shadows, noise=args.noise,
+                       rng=args.seed, supersample=args.supersample)
+    out = ds.export_diligent(bundle, args.out)
+    summary = {"out": str(out), "scene": scene.name, "model": bundle.model,
+               "lights": len(lights), "shape": list(bundle.shape),
+               "mask_pixels": int(bundle.mask.sum()), "max": float(bundle.images.max())}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"wrote {len(lights)} images of {scene.name} ({model!r}) to {out}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (subcommands are added by later issues)."""
     parser = _Parser(prog="sfs", description="Shape from shading, photometric stereo, normal "
@@ -103,6 +187,24 @@ def build_parser() -> argparse.ArgumentParser:
     p_info = sub.add_parser("info", help="models with their parameters, library versions, GPU")
     p_info.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p_info.set_defaults(func=_cmd_info)
+
+    p_r = sub.add_parser("render", help="render a synthetic scene to a DiLiGenT-layout folder")
+    p_r.add_argument("scene", metavar="SCENE", help="sphere, cylinder, ellipsoid, vase, ripple, "
+                     "peaks, terrain, ramp_with_step")
+    p_r.add_argument("--model", default="lambert", help="reflectance model name (sfs info)")
+    p_r.add_argument("--param", action="append", metavar="K=V", help="model parameter")
+    p_r.add_argument("--scene-param", action="append", metavar="K=V", help="scene parameter")
+    p_r.add_argument("--lights", required=True, metavar="SPEC",
+                     help="ring:N[:slant_deg] | hemisphere:N | FILE | x,y,z")
+    p_r.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p_r.add_argument("--size", default="128,128", metavar="H,W", help="image size")
+    p_r.add_argument("--noise", type=float, default=None, metavar="S",
+                     help="Gaussian noise, a fraction of the image maximum")
+    p_r.add_argument("--shadows", choices=("attached", "cast"), default="attached")
+    p_r.add_argument("--supersample", type=int, default=4)
+    p_r.add_argument("--seed", type=int, default=None, help="seed of the noise and the scene")
+    p_r.add_argument("--json", action="store_true", help="machine-readable summary on stdout")
+    p_r.set_defaults(func=_cmd_render)
     return parser
 
 

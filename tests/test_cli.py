@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 import reflectance
@@ -55,3 +56,49 @@ def test_console_script_subprocess(args, code):
     assert proc.returncode == code
     if code == 1:
         assert "Traceback" not in proc.stderr
+
+
+def test_render_writes_a_diligent_folder(tmp_path, capsys):
+    import datasets_synth as ds
+
+    out = tmp_path / "ball"
+    code = main(["render", "sphere", "--model", "wolff", "--param", "n=1.7", "--lights",
+                 "ring:6:35", "--out", str(out), "--size", "48,56", "--seed", "2", "--noise",
+                 "0.01", "--json"])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["lights"] == 6 and summary["shape"] == [48, 56]
+    assert summary["model"] == {"model": "wolff", "n": 1.7, "p": 0.95, "mode": "constant"}
+    names = (out / "filenames.txt").read_text().split()
+    assert len(names) == 6 and all((out / n).is_file() for n in names)
+    lights = ds.read_lights(out)
+    np.testing.assert_allclose(lights.directions[:, 2], np.cos(np.radians(35)), atol=1e-9)
+    # Same seed, same images.
+    main(["render", "sphere", "--model", "wolff", "--param", "n=1.7", "--lights", "ring:6:35",
+          "--out", str(tmp_path / "again"), "--size", "48,56", "--seed", "2", "--noise", "0.01"])
+    assert (out / "003.png").read_bytes() == (tmp_path / "again" / "003.png").read_bytes()
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["render", "teapot", "--lights", "0,0,1"], "unknown scene 'teapot'"),
+    (["render", "sphere", "--lights", "bogus"], "--lights 'bogus'"),
+    (["render", "sphere", "--lights", "0,0,-1"], "below the horizon"),
+    (["render", "sphere", "--lights", "0,0,1", "--param", "sigma=1"], "unknown parameter"),
+    (["render", "sphere", "--lights", "0,0,1", "--size", "0,4"], "--size must be positive"),
+    (["render", "sphere", "--lights", "0,0,1", "--param", "n"], "--param expects k=v"),
+    (["render", "sphere"], "required"),
+])
+def test_render_bad_input(argv, match, tmp_path, capsys):
+    if "--out" not in argv and argv != ["render", "sphere"]:
+        argv = argv + ["--out", str(tmp_path / "x")]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and match in err[0]
+
+
+def test_render_subprocess(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "sfs.cli", "render", "vase", "--lights",
+                           "hemisphere:4", "--out", str(tmp_path / "v"), "--size", "40,40"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "v" / "004.png").is_file()

@@ -271,3 +271,15 @@ def test_local_cosines_match_radiance(rng):
     for model in MODELS:
         got = model.brdf(ci, cr, cp) * np.maximum(ci, 0)
         np.testing.assert_allclose(got, _reference_radiance(model, n, light, view), atol=1e-13)
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_cuda_matches_cpu(rng):
+    n = random_normals(rng, (64, 64))
+    lights = _unit(rng.normal(size=(4, 3)) + [0, 0, 1.5])
+    for model in MODELS:
+        cpu = model.radiance(torch.tensor(n), lights)
+        gpu = model.radiance(torch.tensor(n, device="cuda"), lights)
+        assert gpu.device.type == "cuda"
+        np.testing.assert_allclose(gpu.cpu().numpy(), cpu.numpy(), atol=1e-12)
