@@ -1,7 +1,9 @@
 """Speed of ``datasets_synth.render``: 96 lights at 512 x 612 against bare numpy shading.
 
-The baseline is bare numpy Lambert shading of the same normals, ``np.maximum(np.einsum('hwc,kc->khw',
-N, L), 0) / pi``, measured in the same run; the goal (issue 3) is Lambert rendering within 2x of it.
+The baseline is bare numpy Lambert shading of the same normals,
+``np.maximum(np.einsum('hwc,kc->khw', N, L), 0) / pi``, measured in the same run; the goal
+(issue 3) is Lambert rendering within 2x of it. The same shading as one BLAS product is a
+stricter second baseline.
 Other models, cast shadows and noise are timed beside. Writes
 ``benchmarks/results/render_speed.json``.
 

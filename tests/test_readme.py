@@ -8,13 +8,18 @@ from pathlib import Path
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
-def test_quickstart_runs(capsys):
+def test_quickstart_runs(capsys, tmp_path, monkeypatch):
     text = README.read_text()
-    block = re.search(r"## Quickstart\n\n```python\n(.*?)```", text, re.S)
-    assert block, "README has no Quickstart python block"
-    exec(compile(block.group(1), "README-quickstart", "exec"), {})
+    section = text[text.index("## Quickstart"):text.index("## Architecture")]
+    blocks = re.findall(r"```python\n(.*?)```", section, re.S)
+    assert len(blocks) >= 2, "README's Quickstart lost its python blocks"
+    monkeypatch.chdir(tmp_path)  # the quickstart writes a folder
+    for i, block in enumerate(blocks):
+        exec(compile(block, f"README-quickstart-{i}", "exec"), {})
     out = capsys.readouterr().out
     assert "(3, 128, 128)" in out
+    assert "(8, 160, 160) (160, 160, 3) 11304" in out and "True" in out
+    assert (tmp_path / "sphere_wolff" / "008.png").is_file()
 
 
 def test_readme_commands_match_ci():
