@@ -57,6 +57,18 @@ class SceneBundle:
         return tuple(self.mask.shape)
 
     @property
+    def light_directions(self) -> np.ndarray:
+        """(K, 3) unit directions toward the lights (directional lights only)."""
+        if not isinstance(self.lights, DirectionalLights):
+            raise ValueError("point lights have no single direction per light")
+        return self.lights.directions
+
+    @property
+    def light_intensities(self) -> np.ndarray:
+        """(K,) or (K, C): the lights' intensities (the images are *not* divided by them)."""
+        return self.lights.intensities
+
+    @property
     def K(self) -> np.ndarray | None:  # noqa: N802 - the usual symbol
         """The intrinsic matrix of a perspective camera, else None."""
         k = self.camera.get("K")

@@ -59,6 +59,11 @@ def transmission_cos(c, n, xp):
 
     Total internal reflection gives 0, grazing incidence (c = 0) gives 0, never NaN.
     """
+    if isinstance(n, float) and n > 1:  # external incidence: g > 0, no branch needed
+        g = xp.sqrt(c * c + (n * n - 1))
+        a = c + g
+        b = n * n * c + g
+        return 2 * c * g * (1 / (a * a) + n * n / (b * b))
     g, tir = _g(c, n, xp)
     a = c + g
     b = n * n * c + g

@@ -197,9 +197,19 @@ class Wolff(ReflectanceModel):
         return rho1 / (1 - k) * t
 
     def _radiance(self, g):
-        if g.xp.name != "numpy" or self.mode == "geometric":
+        if self.mode == "geometric":
             return super()._radiance(g)
-        return _fused_constant_radiance(g, self.n, self.rho)
+        if g.xp.name == "numpy":
+            return _fused_constant_radiance(g, self.n, self.rho)
+        # torch: the exit transmission depends on the normal only, so it is computed once for
+        # all K lights (the generic path would broadcast it to (K, ...)).
+        xp = g.xp
+        ci = self._dot_light(g, g.light)
+        cr = self._cos_r(g)
+        t_r = transmission_cos(xp.clip(cr, 0.0, 1.0), self.n, xp)
+        ci_c = xp.clip(ci, 0.0, 1.0)
+        out = (g.irradiance * self.rho) * transmission_cos(ci_c, self.n, xp) * ci_c * t_r
+        return xp.where((ci > 0) & (cr > 0), out, 0 * out)
 
 
 def _transmission_expr(c: str) -> str:
