@@ -178,6 +178,56 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _write_normals(path: str, normals, albedo, valid) -> None:
+    """``.npz``: the arrays; ``.png``: a 16-bit RGB normal map, (n + 1) / 2 (DiLiGenT's)."""
+    import numpy as np
+
+    if path.endswith(".npz"):
+        np.savez_compressed(path, normals=normals, albedo=albedo, valid=valid)
+    elif path.endswith(".png"):
+        import cv2
+
+        rgb = np.where(valid[..., None], (normals + 1) / 2, 0.0)
+        if not cv2.imwrite(path, np.round(rgb * 65535).astype(np.uint16)[..., ::-1]):
+            raise OSError(f"cannot write {path}")
+    else:
+        raise ValueError(f"--out must end in .npz or .png, got {path!r}")
+
+
+def _cmd_ps(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .io import read_diligent, read_folder
+    from .metrics import error_summary
+    from .photometric_stereo import photometric_stereo
+
+    folder = Path(args.folder)
+    cap = read_diligent(folder) if (folder / "filenames.txt").is_file() else read_folder(folder)
+    model = reflectance.get_model(args.model, **_parse_params(args.param, "--param"))
+    res = photometric_stereo(cap.images, cap.light_directions, cap.mask, model=model,
+                             method=args.method)
+    out: dict[str, Any] = {"folder": str(folder), "method": res.method, "model": res.model,
+                           "pixels": int(res.valid.sum()), "message": res.message,
+                           "success": res.success, "time_s": res.timings.get("total")}
+    if res.params:
+        out["params"] = res.params
+    if cap.normals is not None:
+        out.update(error_summary(res.normals, cap.normals, cap.mask & res.valid))
+    if args.out:
+        _write_normals(args.out, res.normals, res.albedo, res.valid)
+        out["out"] = args.out
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"{cap.name}: {res.message} in {out['time_s']:.2f} s")
+        if cap.normals is not None:
+            print("| method | model | mean (deg) | median (deg) | p90 (deg) |")
+            print("|---|---|---|---|---|")
+            print(f"| {res.method} | {res.model['model']} | {out['mean_angular_error_deg']:.3f} | "
+                  f"{out['median_angular_error_deg']:.3f} | {out['p90_angular_error_deg']:.3f} |")
+    return EXIT_OK if res.success else EXIT_SOLVER_FAILURE
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (subcommands are added by later issues)."""
     parser = _Parser(prog="sfs", description="Shape from shading, photometric stereo, normal "
@@ -205,6 +255,16 @@ def build_parser() -> argparse.ArgumentParser:
     p_r.add_argument("--seed", type=int, default=None, help="seed of the noise and the scene")
     p_r.add_argument("--json", action="store_true", help="machine-readable summary on stdout")
     p_r.set_defaults(func=_cmd_render)
+
+    p_ps = sub.add_parser("ps", help="photometric stereo on a DiLiGenT-layout or plain folder")
+    p_ps.add_argument("folder", metavar="FOLDER")
+    p_ps.add_argument("--method", default=None, help="lstsq | robust | l1 | model "
+                      "(default: lstsq for Lambert, model otherwise)")
+    p_ps.add_argument("--model", default="lambert", help="reflectance model name (sfs info)")
+    p_ps.add_argument("--param", action="append", metavar="K=V", help="model parameter")
+    p_ps.add_argument("--out", default=None, metavar="FILE", help="normals to .npz or .png")
+    p_ps.add_argument("--json", action="store_true", help="machine-readable output on stdout")
+    p_ps.set_defaults(func=_cmd_ps)
     return parser
 
 

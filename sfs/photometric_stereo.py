@@ -217,9 +217,13 @@ def _robust(I3: np.ndarray, L: np.ndarray, *, low: float, high: float, iteration
         pred = L @ b.T  # (K, M)
         r = I - pred
         lit = pred > 1e-3 * np.maximum(pred.max(axis=0), 1e-300)
-        rin = np.where(lit, r, np.nan)
-        scale = 1.4826 * np.nanmedian(np.abs(rin), axis=0)
-        scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1e-12)
+        # MAD of the residuals of the lit lights (a pixel with none lit gets weight 0).
+        absr = np.where(lit, np.abs(r), np.inf)
+        nlit = lit.sum(axis=0)
+        srt = np.sort(absr, axis=0)
+        mid = np.clip((nlit - 1) // 2, 0, k - 1)
+        med = np.take_along_axis(srt, mid[None], axis=0)[0]
+        scale = np.where((nlit > 0) & np.isfinite(med) & (med > 0), 1.4826 * med, 1e-12)
         u = r / (4.685 * scale)
         W = np.where(lit & (np.abs(u) < 1), (1 - u * u) ** 2, 0.0)
         history.append(float(np.nanmean(np.where(W > 0, r * r, np.nan))))
@@ -339,9 +343,9 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
     t1 = time.perf_counter()
     if method == "lstsq":
         Bm = _lstsq_full(imgs, L, m)
-        n, alb, ok = _combine_channels(Bm)
-        if not np.all(np.isfinite(n)):
+        if not np.all(np.isfinite(Bm)):  # a NaN in any image reaches its pixel's b
             raise ValueError("images must be finite inside the mask (found NaN or infinity)")
+        n, alb, ok = _combine_channels(Bm)
     else:
         I3 = _masked_stack(imgs, m).astype(np.float64)
         its = max_iter

@@ -102,3 +102,37 @@ def test_render_subprocess(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "v" / "004.png").is_file()
+
+
+def test_ps_on_a_rendered_folder(tmp_path, capsys):
+    out = tmp_path / "scene"
+    assert main(["render", "sphere", "--model", "wolff", "--lights", "hemisphere:16",
+                 "--out", str(out), "--size", "40,40"]) == 0
+    capsys.readouterr()
+    assert main(["ps", str(out), "--method", "robust", "--json", "--out",
+                 str(tmp_path / "n.npz")]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["method"] == "robust" and 0.5 < res["mean_angular_error_deg"] < 6
+    assert "median_angular_error_deg" in res
+    robust = res["mean_angular_error_deg"]
+    assert np.load(tmp_path / "n.npz")["normals"].shape == (40, 40, 3)
+    assert main(["ps", str(out), "--model", "wolff", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    # 16-bit PNGs and anti-aliased rim pixels keep it from exact.
+    assert res["method"] == "model" and res["mean_angular_error_deg"] < min(0.5, robust / 3)
+    assert main(["ps", str(out), "--out", str(tmp_path / "n.png")]) == 0
+    assert "| lstsq | lambert |" in capsys.readouterr().out
+    assert (tmp_path / "n.png").is_file()
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["ps", "/nonexistent/folder"], "does not exist"),
+    (["ps", ".", "--method", "magic"], "method must be one of"),
+])
+def test_ps_bad_input(argv, match, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a.png").write_bytes(b"")  # a folder with an unreadable image
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and (match in err[0] or "cannot read" in err[0] or "no light" in
+                              err[0])

@@ -1,0 +1,67 @@
+"""Photometric stereo on real data: the DiLiGenT ball's 96 photographs, and DiLiGenT's
+ground-truth normal maps rendered with non-Lambertian models (issue 4's targets)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import data_dir
+
+import datasets_synth as ds
+from reflectance import OrenNayar, Wolff
+from sfs import error_summary, photometric_stereo, read_diligent
+
+DATA = data_dir()
+pytestmark = [
+    pytest.mark.realdata,
+    pytest.mark.skipif(DATA is None, reason="real data not found: set SFS_DATA or put "
+                       "../shared/data beside the checkout"),
+]
+
+
+@pytest.fixture(scope="module")
+def ball():
+    return read_diligent(DATA / "diligent_native" / "ballPNG", color="gray")
+
+
+def _mean(res, truth, mask):
+    return error_summary(res.normals, truth, mask)["mean_angular_error_deg"]
+
+
+def test_reader_on_the_real_layout(ball):
+    assert ball.images.shape == (96, 512, 612) and ball.mask.sum() == 15791
+    assert ball.normals.shape == (512, 612, 3)
+    np.testing.assert_allclose(np.linalg.norm(ball.normals[ball.mask], axis=1), 1, atol=1e-6)
+    assert ball.light_intensities.shape == (96, 3)
+
+
+def test_ball_least_squares_reproduces_diligent_l2(ball):
+    # DiLiGenT's own L2 baseline for the ball: 4.10 degrees (Shi et al. 2016, Table 2); the
+    # shipped estNormalNonLambert/ballPNG_Normal_l2.mat gives 4.096 against Normal_gt.
+    res = photometric_stereo(ball.images, ball.light_directions, ball.mask, method="lstsq")
+    assert abs(_mean(res, ball.normals, ball.mask) - 4.10) <= 0.3
+
+
+def test_ball_robust_beats_two_point_two_degrees(ball):
+    res = photometric_stereo(ball.images, ball.light_directions, ball.mask, method="robust")
+    assert _mean(res, ball.normals, ball.mask) <= 2.2
+    l1 = photometric_stereo(ball.images, ball.light_directions, ball.mask, method="l1")
+    assert _mean(l1, ball.normals, ball.mask) < 3.0
+
+
+@pytest.mark.parametrize("model", [Wolff(n=1.5, p=0.95), OrenNayar(sigma=0.3)])
+def test_model_based_on_diligent_shapes(model):
+    d = np.load(DATA / "diligent_normals" / "cat.npz")
+    every = ds.read_lights(DATA / "diligent_native" / "ballPNG")
+    n = d["normal"][::4, ::4].astype(np.float64)  # every 16th pixel, for the test's time
+    m = d["mask"][::4, ::4] > 0
+    scene = ds.from_normals(n, m)
+    b = ds.render(scene, model, every.directions)
+    lam = photometric_stereo(b.images, every.directions, m, method="lstsq")
+    assert 1.5 <= _mean(lam, n, m) <= 4.5  # Lambert is off by a few degrees
+    res = photometric_stereo(b.images, every.directions, m, model=model)
+    assert _mean(res, n, m & res.valid) <= 0.5
+    assert res.valid[m].mean() > 0.99
+    noisy = ds.render(scene, model, every.directions, noise=0.01, rng=0)
+    rn = photometric_stereo(noisy.images, every.directions, m, model=model)
+    assert _mean(rn, n, m & rn.valid) <= 1.5
