@@ -171,6 +171,30 @@ def _lstsq_full(imgs: np.ndarray, L: np.ndarray, m: np.ndarray):
     return Bm  # (3, M[, C])
 
 
+def _lstsq_grey_fast(imgs: np.ndarray, L: np.ndarray, m: np.ndarray):
+    """Woodham for grey stacks, laid out for speed: one GEMM straight into (H*W, 3), then the
+    normalisation in place; returns full-size normals, albedo and validity."""
+    k, h, w = imgs.shape
+    P = np.linalg.pinv(L).astype(imgs.dtype)
+    b = P @ imgs.reshape(k, h * w)  # (3, H*W) = (rho / pi) n
+    mf = m.ravel()
+    nn = b[0] * b[0]
+    nn += b[1] * b[1]
+    nn += b[2] * b[2]
+    with np.errstate(over="ignore", invalid="ignore"):
+        if not np.isfinite(np.add.reduce(nn[mf])):  # a NaN in any image reaches its pixel
+            raise ValueError("images must be finite inside the mask (found NaN or infinity)")
+    norm = np.sqrt(nn, out=nn)
+    valid = (norm > 0) & mf
+    inv = np.divide(1.0, norm, out=np.zeros_like(norm), where=valid)
+    normals = np.empty((h * w, 3), dtype=b.dtype)
+    for c in range(3):
+        np.multiply(b[c], inv, out=normals[:, c])
+    albedo = np.multiply(norm, np.pi, out=norm)
+    albedo[~valid] = 0.0
+    return normals.reshape(h, w, 3), albedo.reshape(h, w), valid.reshape(h, w)
+
+
 def _combine_channels(Bm: np.ndarray):
     """Normals and per-channel albedo (rho = pi * b.n) from per-channel b = (rho / pi) n."""
     b = Bm if Bm.ndim == 2 else Bm.sum(axis=-1)
@@ -341,6 +365,12 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
     params: dict = {}
     nit = 0
     t1 = time.perf_counter()
+    if method == "lstsq" and imgs.ndim == 3 and m.mean() > 0.5:
+        normals, albedo, valid = _lstsq_grey_fast(imgs, L, m)
+        timings["solve"] = time.perf_counter() - t1
+        timings["total"] = time.perf_counter() - t0
+        return _result(imgs, L, m, normals, albedo, valid, None, mdl, method, params, 0,
+                       history, timings)
     if method == "lstsq":
         Bm = _lstsq_full(imgs, L, m)
         if not np.all(np.isfinite(Bm)):  # a NaN in any image reaches its pixel's b
@@ -384,7 +414,14 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
     if inliers is not None:
         inl_full = np.zeros((imgs.shape[0], h, w), bool)
         inl_full[:, m] = inliers
-    final_model = mdl
+    timings["total"] = time.perf_counter() - t0
+    return _result(imgs, L, m, normals, albedo, valid, inl_full, mdl, method, params, nit,
+                   history, timings)
+
+
+def _result(imgs, L, m, normals, albedo, valid, inl_full, final_model, method, params, nit,
+            history, timings) -> PSResult:
+    h, w = m.shape
 
     def residual_fn():
         I = _grey(_masked_stack(imgs, m).astype(np.float64))
@@ -404,11 +441,11 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
             out[m] = np.sqrt(np.nanmean(r * r, axis=0))
         return out
 
-    n_bad = int(m.sum() - ok.sum())
-    msg = f"{method}: {int(ok.sum())} pixels solved" + (f", {n_bad} degenerate (flagged in "
-                                                        "valid)" if n_bad else "")
-    timings["total"] = time.perf_counter() - t0
+    n_ok = int(valid.sum())
+    n_bad = int(m.sum()) - n_ok
+    msg = f"{method}: {n_ok} pixels solved" + (f", {n_bad} degenerate (flagged in valid)"
+                                               if n_bad else "")
     return PSResult(normals=normals, albedo=albedo, residual_fn=residual_fn, inliers=inl_full,
-                    valid=valid, success=bool(ok.any()), message=msg, method=method,
+                    valid=valid, success=n_ok > 0, message=msg, method=method,
                     model=final_model.to_dict(), params=params, iterations=nit,
                     history=history, timings=timings)

@@ -24,7 +24,7 @@ def test_lstsq_is_exact_where_every_light_is_lit():
     lit = (np.einsum("hwc,kc->khw", b.normals, LIGHTS.directions) > 0).all(0) & b.mask
     assert lit.sum() > 200
     err = angular_error(res.normals, b.normals, lit)
-    assert np.nanmax(err) < 1e-6
+    assert np.nanmax(err) < 1e-5  # degrees; arccos near 1 resolves about 1e-6
     np.testing.assert_allclose(res.albedo[lit], 0.6, atol=1e-12)
     assert np.nanmax(res.residual[lit]) < 1e-12
     assert res.success and res.method == "lstsq" and res.valid[b.mask].all()
@@ -163,3 +163,26 @@ def test_angular_error_and_summary():
         angular_error(np.ones((2, 3)), np.ones((3, 3)))
     with pytest.raises(ValueError, match="no pixel to compare"):
         error_summary(t, t, np.zeros((2, 2), bool))
+
+
+def test_read_folder_plain_layout(tmp_path):
+    import cv2
+
+    from sfs import read_folder
+
+    b = ds.render(SPHERE, Lambert(0.7), LIGHTS, supersample=1)
+    scale = 255 / b.images.max()
+    for k, im in enumerate(b.images):
+        cv2.imwrite(str(tmp_path / f"img_{k:02d}.png"), np.round(im * scale).astype(np.uint8))
+    np.savetxt(tmp_path / "lights.txt", LIGHTS.directions)
+    cv2.imwrite(str(tmp_path / "mask.png"), b.mask.astype(np.uint8) * 255)
+    cap = read_folder(tmp_path)
+    assert cap.images.shape == (len(LIGHTS), 40, 40) and np.array_equal(cap.mask, b.mask)
+    res = photometric_stereo(cap.images, cap.light_directions, cap.mask, method="robust")
+    assert error_summary(res.normals, b.normals, b.mask & res.valid)[
+        "mean_angular_error_deg"] < 1.0  # 8-bit images
+    with pytest.raises(ValueError, match="no light file"):
+        (tmp_path / "lights.txt").unlink()
+        read_folder(tmp_path)
+    with pytest.raises(ValueError, match="does not exist"):
+        read_folder(tmp_path / "nope")
