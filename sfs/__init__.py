@@ -13,9 +13,11 @@ from reflectance import __version__
 
 from .capture import Capture
 from .cli import main
+from .integration import INTEGRATION_METHODS, IntegrationResult, integrate
 from .io import read_diligent, read_folder
 from .metrics import angular_error, error_summary
 from .photometric_stereo import PS_METHODS, PSResult, photometric_stereo
 
-__all__ = ["main", "__version__", "photometric_stereo", "PSResult", "PS_METHODS",
+__all__ = ["main", "__version__", "photometric_stereo", "PSResult", "PS_METHODS", "integrate",
+           "IntegrationResult", "INTEGRATION_METHODS",
            "read_diligent", "read_folder", "Capture", "angular_error", "error_summary"]

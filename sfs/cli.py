@@ -228,6 +228,62 @@ def _cmd_ps(args: argparse.Namespace) -> int:
     return EXIT_OK if res.success else EXIT_SOLVER_FAILURE
 
 
+def _read_array(path: str, what: str):
+    """An array from .npy / .npz (first or named key) / .txt, or an image (normal map, mask)."""
+    import numpy as np
+
+    p = path.lower()
+    try:
+        if p.endswith(".npy"):
+            return np.load(path)
+        if p.endswith(".npz"):
+            with np.load(path) as d:
+                for key in (what, "normals", "normal", "mask", "K"):
+                    if key in d:
+                        return d[key]
+                return d[list(d.keys())[0]]
+        if p.endswith(".txt"):
+            return np.loadtxt(path)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"cannot read {what} from {path}: {exc}") from None
+    from .io import _imread
+
+    img = _imread(__import__("pathlib").Path(path))
+    if what == "normals":  # a normal map stored as (n + 1) / 2
+        return img * 2.0 - 1.0
+    return img.max(axis=-1) > 0 if img.ndim == 3 else img > 0
+
+
+def _cmd_integrate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .integration import integrate
+
+    normals = _read_array(args.normals, "normals")
+    mask = None if args.mask is None else _read_array(args.mask, "mask")
+    if mask is None and normals.ndim == 3:
+        mask = np.abs(np.nan_to_num(normals)).sum(-1) > 0
+    K = None if args.K is None else _read_array(args.K, "K")
+    res = integrate(normals, mask, method=args.method, K=K)
+    out = {"normals": args.normals, "method": res.method, "perspective": res.perspective,
+           "pixels": int(np.isfinite(res.depth).sum()), "components": res.components,
+           "iterations": res.iterations, "residual": res.residual, "time_s": res.time,
+           "success": res.success, "message": res.message}
+    if args.out:
+        if args.out.endswith(".npy"):
+            np.save(args.out, res.depth)
+        elif args.out.endswith(".npz"):
+            np.savez_compressed(args.out, depth=res.depth)
+        else:
+            raise ValueError(f"--out must end in .npy or .npz, got {args.out!r}")
+        out["out"] = args.out
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"{res.message} in {res.time:.2f} s" + (f"; wrote {args.out}" if args.out else ""))
+    return EXIT_OK if res.success else EXIT_SOLVER_FAILURE
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (subcommands are added by later issues)."""
     parser = _Parser(prog="sfs", description="Shape from shading, photometric stereo, normal "
@@ -265,6 +321,17 @@ def build_parser() -> argparse.ArgumentParser:
     p_ps.add_argument("--out", default=None, metavar="FILE", help="normals to .npz or .png")
     p_ps.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p_ps.set_defaults(func=_cmd_ps)
+
+    p_in = sub.add_parser("integrate", help="depth from a normal map")
+    p_in.add_argument("normals", metavar="NORMALS", help=".npy/.npz (H, W, 3) or a normal-map "
+                      "image storing (n + 1) / 2")
+    p_in.add_argument("--mask", default=None, metavar="FILE", help="mask image or .npy")
+    p_in.add_argument("--method", default=None, help="fft | dct | poisson | bilateral")
+    p_in.add_argument("--K", default=None, metavar="FILE", help="3x3 intrinsics (.txt/.npy): "
+                      "perspective")
+    p_in.add_argument("--out", default=None, metavar="FILE", help="depth to .npy or .npz")
+    p_in.add_argument("--json", action="store_true", help="machine-readable output on stdout")
+    p_in.set_defaults(func=_cmd_integrate)
     return parser
 
 

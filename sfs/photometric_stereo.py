@@ -178,21 +178,25 @@ def _lstsq_grey_fast(imgs: np.ndarray, L: np.ndarray, m: np.ndarray):
     P = np.linalg.pinv(L).astype(imgs.dtype)
     b = P @ imgs.reshape(k, h * w)  # (3, H*W) = (rho / pi) n
     mf = m.ravel()
+    full = bool(mf.all())
     nn = b[0] * b[0]
     nn += b[1] * b[1]
     nn += b[2] * b[2]
     with np.errstate(over="ignore", invalid="ignore"):
-        if not np.isfinite(np.add.reduce(nn[mf])):  # a NaN in any image reaches its pixel
-            raise ValueError("images must be finite inside the mask (found NaN or infinity)")
+        total = np.add.reduce(nn if full else nn[mf])
+    if not np.isfinite(total):  # a NaN in any image reaches its pixel's b
+        raise ValueError("images must be finite inside the mask (found NaN or infinity)")
     norm = np.sqrt(nn, out=nn)
-    valid = (norm > 0) & mf
+    valid = norm > 0
+    if not full:
+        valid &= mf
     inv = np.divide(1.0, norm, out=np.zeros_like(norm), where=valid)
-    normals = np.empty((h * w, 3), dtype=b.dtype)
-    for c in range(3):
-        np.multiply(b[c], inv, out=normals[:, c])
+    b *= inv
     albedo = np.multiply(norm, np.pi, out=norm)
-    albedo[~valid] = 0.0
-    return normals.reshape(h, w, 3), albedo.reshape(h, w), valid.reshape(h, w)
+    if not valid.all():
+        albedo[~valid] = 0.0
+    # (H, W, 3) as a view of the (3, H*W) product: no transposing copy.
+    return b.T.reshape(h, w, 3), albedo.reshape(h, w), valid.reshape(h, w)
 
 
 def _combine_channels(Bm: np.ndarray):

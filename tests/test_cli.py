@@ -136,3 +136,22 @@ def test_ps_bad_input(argv, match, tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and (match in err[0] or "cannot read" in err[0] or "no light" in
                               err[0])
+
+
+def test_integrate_command(tmp_path, capsys):
+    import datasets_synth as ds
+
+    scene = ds.sphere((40, 40), 15)
+    b = ds.render(scene, "lambert", [0, 0, 1])
+    np.save(tmp_path / "n.npy", b.normals)
+    np.save(tmp_path / "m.npy", b.mask & (b.normals[..., 2] > 0.2))
+    assert main(["integrate", str(tmp_path / "n.npy"), "--mask", str(tmp_path / "m.npy"),
+                 "--out", str(tmp_path / "z.npy"), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["method"] == "poisson" and res["success"] and res["components"] == 1
+    z = np.load(tmp_path / "z.npy")
+    m = np.load(tmp_path / "m.npy")
+    e = z[m] - b.depth[m]
+    assert np.sqrt(np.mean((e - e.mean()) ** 2)) < 0.1
+    assert main(["integrate", str(tmp_path / "missing.npy")]) == 1
+    assert "cannot read normals" in capsys.readouterr().err
