@@ -355,8 +355,7 @@ def _bilateral(grid: _Grid, gu, gv, c, prior, *, k: float, tol: float, max_iter:
     for rounds in range(1, max_iter + 1):
         A, bvec = system(w)
         # A fresh multigrid hierarchy each round: the weights move far from the first round's
-        # (near 0 across discontinuities), and a stale preconditioner costs more CG iterations
-        # than the setup saves.
+        # (near 0 across discontinuities); reusing a stale one measured slower overall.
         z, its, _, _ = _solve_spd(A, bvec, z, tol=cg_tol, pinned=pinned)
 
         total_its += its
@@ -472,7 +471,7 @@ def integrate(normals: Any, mask: Any = None, *, method: str | Callable | None =
         else:
             z, rounds, cg_its, res, ncomp, labels = _bilateral(
                 grid, gu, gv, c, prior, k=k, tol=1e-4 if tol is None else tol, max_iter=max_iter,
-                cg_tol=1e-6, history=history, callback=callback)
+                cg_tol=1e-5, history=history, callback=callback)
             its = rounds
         z_full = np.full(m.shape, np.nan)
         z_full[m] = z

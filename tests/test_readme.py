@@ -14,8 +14,9 @@ def test_quickstart_runs(capsys, tmp_path, monkeypatch):
     blocks = re.findall(r"```python\n(.*?)```", section, re.S)
     assert len(blocks) >= 2, "README's Quickstart lost its python blocks"
     monkeypatch.chdir(tmp_path)  # the quickstart writes a folder
+    namespace: dict = {}  # the blocks read as one session
     for i, block in enumerate(blocks):
-        exec(compile(block, f"README-quickstart-{i}", "exec"), {})
+        exec(compile(block, f"README-quickstart-{i}", "exec"), namespace)
     out = capsys.readouterr().out
     assert "(3, 128, 128)" in out
     assert "(8, 160, 160) (160, 160, 3) 11304" in out and "True" in out
