@@ -98,7 +98,9 @@ def _check_inputs(normals, mask, K):
         m = m.astype(bool)
     if not m.any():
         raise ValueError("mask is empty (no pixel to integrate)")
-    if not np.all(np.isfinite(n[m])):
+    with np.errstate(over="ignore", invalid="ignore"):
+        finite = np.isfinite(np.add.reduce(n if m.all() else n[m], axis=None))
+    if not finite:
         raise ValueError("normals must be finite inside the mask (found NaN or infinity)")
     if K is not None:
         K = np.asarray(K, dtype=np.float64)
@@ -121,14 +123,19 @@ def normals_to_log_gradients(normals: np.ndarray, mask: np.ndarray, K: np.ndarra
     n = normals
     if K is None:
         nz = n[..., 2]
-        bad = mask & (nz <= 1e-12)
+        full = bool(mask.all())
+        bad = nz <= 1e-12
+        if not full:
+            bad &= mask
         if bad.any():
             raise ValueError(f"normals must have n_z > 0 inside the mask (orthographic); "
                              f"{int(bad.sum())} pixels do not")
+        if full:
+            inv = -1.0 / nz
+            return n[..., 0] * inv, n[..., 1] * -inv, nz
         with np.errstate(divide="ignore", invalid="ignore"):
-            gu = np.where(mask, -n[..., 0] / nz, 0.0)
-            gv = np.where(mask, n[..., 1] / nz, 0.0)
-        return gu, gv, np.where(mask, nz, 0.0)
+            inv = np.where(mask, -1.0 / nz, 0.0)
+        return n[..., 0] * inv, n[..., 1] * -inv, np.where(mask, nz, 0.0)
     h, w = mask.shape
     v, u = np.mgrid[0:h, 0:w].astype(np.float64)
     Kinv = np.linalg.inv(K)
@@ -166,20 +173,23 @@ def _dct(gu, gv):
     from scipy.fft import dctn, idctn
 
     h, w = gu.shape
-    bu = 0.5 * (gu[:, 1:] + gu[:, :-1])  # equations z[:, j+1] - z[:, j] = bu
-    bv = 0.5 * (gv[1:, :] + gv[:-1, :])
-    rhs = np.zeros((h, w))  # D^T b
+    # D^T b with b the averaged gradients on the equations z[:, j+1] - z[:, j] = bu (and v)
+    bu = gu[:, 1:] + gu[:, :-1]
+    bu *= 0.5
+    bv = gv[1:, :] + gv[:-1, :]
+    bv *= 0.5
+    rhs = np.zeros((h, w))
+    rhs[:, 1:] = bu
     rhs[:, :-1] -= bu
-    rhs[:, 1:] += bu
-    rhs[:-1, :] -= bv
     rhs[1:, :] += bv
+    rhs[:-1, :] -= bv
     lam = (2 - 2 * np.cos(np.pi * np.arange(w) / w))[None, :] + \
         (2 - 2 * np.cos(np.pi * np.arange(h) / h))[:, None]
     lam[0, 0] = 1.0
-    c = dctn(rhs, type=2, norm="ortho")
+    c = dctn(rhs, type=2, norm="ortho", overwrite_x=True)
     c /= lam
     c[0, 0] = 0.0
-    return idctn(c, type=2, norm="ortho")
+    return idctn(c, type=2, norm="ortho", overwrite_x=True)
 
 
 # --------------------------------------------------------------------------- masked, sparse
