@@ -43,6 +43,8 @@ log = logging.getLogger(__name__)
 __all__ = ["integrate", "IntegrationResult", "INTEGRATION_METHODS", "normals_to_log_gradients"]
 
 INTEGRATION_METHODS = ("fft", "dct", "poisson", "bilateral")
+_REBUILD = 4  # rebuild the multigrid hierarchy every 4 reweighting rounds
+_CG_TOL_BILATERAL = 1e-3  # per-round CG tolerance (the authors use 1e-3 too)
 
 
 @dataclass
@@ -319,6 +321,7 @@ def _bilateral(grid: _Grid, gu, gv, c, prior, *, k: float, tol: float, max_iter:
         if prior is None else np.array([], dtype=np.int64)
     w = {key: np.full(pix[key].size, 0.5) for key in ops}
     z = None
+    ml = None
     total_its = 0
     energy_prev = None
 
@@ -364,9 +367,10 @@ def _bilateral(grid: _Grid, gu, gv, c, prior, *, k: float, tol: float, max_iter:
     rounds = 0
     for rounds in range(1, max_iter + 1):
         A, bvec = system(w)
-        # A fresh multigrid hierarchy each round: the weights move far from the first round's
-        # (near 0 across discontinuities); reusing a stale one measured slower overall.
-        z, its, _, _ = _solve_spd(A, bvec, z, tol=cg_tol, pinned=pinned)
+        # The multigrid hierarchy is rebuilt every _REBUILD rounds (the weights move, near 0
+        # across discontinuities) and reused as a preconditioner in between.
+        z, its, ml, _ = _solve_spd(A, bvec, z, tol=cg_tol, pinned=pinned,
+                                   ml=None if (rounds - 1) % _REBUILD == 0 else ml)
 
         total_its += its
         # One-sided depth differences of every pixel, full-size, for the weights.
@@ -481,7 +485,7 @@ def integrate(normals: Any, mask: Any = None, *, method: str | Callable | None =
         else:
             z, rounds, cg_its, res, ncomp, labels = _bilateral(
                 grid, gu, gv, c, prior, k=k, tol=1e-4 if tol is None else tol, max_iter=max_iter,
-                cg_tol=1e-5, history=history, callback=callback)
+                cg_tol=_CG_TOL_BILATERAL, history=history, callback=callback)
             its = rounds
         z_full = np.full(m.shape, np.nan)
         z_full[m] = z

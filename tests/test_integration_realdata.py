@@ -38,8 +38,9 @@ def test_vase_poisson(vase):
 
 def test_vase_bilateral(vase):
     n, m, u = vase
-    # Measured 0.1017 at convergence (k = 2, tol 1e-4): 2% above the issue's 0.10 goal.
-    assert _rmse(integrate(n, m, method="bilateral").depth, u, m) <= 0.105
+    # Measured 0.087 (k = 2, CG tolerance 1e-3 per round as in the authors' code; with inner
+    # solves to 1e-5 the reweighting settles at 0.102 instead).
+    assert _rmse(integrate(n, m, method="bilateral").depth, u, m) <= 0.10
 
 
 @pytest.mark.parametrize("obj, poisson_max, bilateral_max", [("cat", 0.8, 0.2),
