@@ -246,9 +246,11 @@ def _read_array(path: str, what: str):
             return np.loadtxt(path)
     except (OSError, ValueError) as exc:
         raise ValueError(f"cannot read {what} from {path}: {exc}") from None
+    from pathlib import Path
+
     from .io import _imread
 
-    img = _imread(__import__("pathlib").Path(path))
+    img = _imread(Path(path))
     if what == "normals":  # a normal map stored as (n + 1) / 2
         return img * 2.0 - 1.0
     return img.max(axis=-1) > 0 if img.ndim == 3 else img > 0

@@ -252,7 +252,10 @@ def _solve_spd(A: sp.csr_matrix, b: np.ndarray, x0, *, tol: float, pinned: np.nd
     Ar = A[keep][:, keep].tocsr()
     br = b[keep]
     if ml is None:
-        ml = pyamg.smoothed_aggregation_solver(Ar, symmetry="symmetric", max_coarse=500)
+        # 'local' weighting bounds the prolongation smoother's spectral radius by Gershgorin
+        # instead of a randomised estimate: cheaper, and the result is deterministic.
+        ml = pyamg.smoothed_aggregation_solver(Ar, symmetry="symmetric", max_coarse=500,
+                                               smooth=("jacobi", {"weighting": "local"}))
     its = [0]
 
     def count(_):
