@@ -157,6 +157,90 @@ class AnalyticScene(Scene):
     def inside(self, x, y):
         return self._inside(*self._to_camera(x, y))
 
+    # -- perspective, for every closed-form surface: the orthographic scene (pixel units) is
+    # seen by a pinhole at height f_x above its Z = 0 plane, on the axis through K's principal
+    # point, so that the plane Z = 0 projects as in the orthographic image.
+    def _ray(self, u, v, K):
+        rx = (np.asarray(u, float) - K[0, 2]) / K[0, 0]
+        ry = (np.asarray(v, float) - K[1, 2]) / K[1, 1]
+        return rx, ry
+
+    def _on_ray(self, tau, rx, ry, K):
+        fx = K[0, 0]
+        return K[0, 2] + tau * rx * fx, K[1, 2] + tau * ry * fx, fx * (1 - tau)
+
+    def _hit(self, tau, rx, ry, K):
+        # The scene is its front surface Z = z(X, Y) >= 0 (what the orthographic view sees);
+        # a ray that passes below Z = 0 without meeting it misses (the back half and cut
+        # faces, as of the vase, are not modelled).
+        x, y, zr = self._on_ray(tau, rx, ry, K)
+        inside, z, _ = self._eval(*self._to_camera(x, y))
+        return inside & (z >= zr) & (zr >= 0)
+
+    def perspective(self, u, v, K):
+        """First intersection of each viewing ray with the front surface: march in steps of
+        0.25 px of height from above its highest point down to Z = 0, then bisect the bracket
+        (50 steps). The sphere overrides this with its exact ball."""
+        K = np.asarray(K, dtype=float)
+        fx = K[0, 0]
+        rx, ry = self._ray(u, v, K)
+        h, w = self.shape
+        gx, gy = np.meshgrid(np.linspace(-0.5, w - 0.5, 2 * w), np.linspace(-0.5, h - 0.5,
+                                                                            2 * h))
+        _, zs, _ = self.surface(gx, gy)  # the height range to march through
+        zmax = float(np.nanmax(zs)) if np.isfinite(zs).any() else 0.0
+        zmin = float(np.nanmin(zs)) if np.isfinite(zs).any() else 0.0
+        span = zmax - zmin
+        zmax += 0.05 * span + 1.0
+        zmin = 0.0
+        t_lo = np.full(rx.shape, 1 - zmax / fx)
+        t_hi = np.full(rx.shape, np.nan)
+        step = 0.25 / fx
+        t = 1 - zmax / fx
+        todo = np.ones(rx.shape, bool)
+        while t < 1 - zmin / fx and todo.any():
+            t += step
+            hit = np.zeros(rx.shape, bool)
+            hit[todo] = self._hit(np.full(int(todo.sum()), t), rx[todo], ry[todo], K)
+            t_hi[hit] = t
+            t_lo[todo & ~hit] = t
+            todo &= ~hit
+        found = np.isfinite(t_hi)
+        lo, hi = t_lo[found], t_hi[found]
+        rxf, ryf = rx[found], ry[found]
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            hm = self._hit(mid, rxf, ryf, K)
+            hi = np.where(hm, mid, hi)
+            lo = np.where(hm, lo, mid)
+        tau = np.full(rx.shape, np.nan)
+        tau[found] = hi
+        x, y, _ = self._on_ray(np.where(found, tau, 1.0), rx, ry, K)
+        inside, z, normals = self.surface(x, y)
+        inside &= found
+        depth = np.where(inside, fx * tau, np.nan)  # along the optical axis, pixel units
+        pts = np.stack([rx, -ry, -np.ones_like(rx)], -1) * np.where(inside, fx * tau,
+                                                                    0.0)[..., None]
+        return inside, depth, np.where(inside[..., None], normals, 0.0), pts
+
+    def perspective_contour(self, K):
+        """The silhouette of the perspective view, by marching squares on a 4x finer mask."""
+        from skimage.measure import find_contours
+
+        h, w = self.shape
+        s = 4
+        gx, gy = np.meshgrid((np.arange(w * s) + 0.5) / s - 0.5, (np.arange(h * s) + 0.5) / s
+                             - 0.5)
+        inside = self.perspective(gx, gy, K)[0]
+        if inside.all():
+            return []
+        padded = np.pad(inside.astype(float), 1)
+        out = []
+        for c in find_contours(padded, 0.5):
+            c = c - 1.0
+            out.append(np.stack([(c[:, 1] + 0.5) / s - 0.5, (c[:, 0] + 0.5) / s - 0.5], -1))
+        return out
+
 
 @dataclass
 class _Sphere(AnalyticScene):
@@ -406,6 +490,34 @@ class _HeightField(AnalyticScene):
     def _eval(self, X, Y):
         z, p, q = self._h(X, Y)
         return self._inside(X, Y), z, _unit_normals(-p, -q, np.ones_like(z))
+
+    def perspective(self, u, v, K):
+        """Ray intersection by Newton's method on tau - 1 + h(x(tau), y(tau)) / f_x (exact
+        gradient), from the plane Z = 0; 60 steps at most, checked converged."""
+        K = np.asarray(K, dtype=float)
+        fx = K[0, 0]
+        rx, ry = self._ray(u, v, K)
+        tau = np.ones(rx.shape)
+        for _ in range(60):
+            x, y, _ = self._on_ray(tau, rx, ry, K)
+            z, p, q = self._h(*self._to_camera(x, y))
+            # d/dtau of h(x(tau), y(tau)) = p dX/dtau + q dY/dtau, X = x - cx, Y = cy - y
+            g = tau - 1 + z / fx
+            dg = 1 + (p * rx * fx - q * ry * fx) / fx
+            delta = g / np.where(np.abs(dg) > 1e-12, dg, 1e-12)
+            tau = tau - delta
+            if np.max(np.abs(delta)) < 1e-15:
+                break
+        x, y, zr = self._on_ray(tau, rx, ry, K)
+        inside, z, normals = self.surface(x, y)
+        if not np.allclose(z, zr, atol=1e-6):
+            raise ValueError("perspective ray intersection did not converge (a ray grazes "
+                             "the surface); use a longer focal length")
+        pts = np.stack([rx, -ry, -np.ones_like(rx)], -1) * (fx * tau)[..., None]
+        return inside, fx * tau, normals, pts
+
+    def perspective_contour(self, K):
+        return []  # the whole frame: no occluding contour
 
 
 @dataclass

@@ -198,8 +198,8 @@ def test_torch_device_matches_numpy():
         (dict(camera=np.eye(2)), "K must be a finite 3x3"),
         (dict(lights=lambda: ds.DirectionalLights([0, 0, 1], [-1.0])),
          "intensities must be finite"),
-        (dict(scene=ds.cylinder((8, 8), 2), camera=np.diag([10.0, 10, 1])),
-         "does not support a perspective camera"),
+        (dict(shadows="cast", camera=np.diag([10.0, 10, 1])),
+         "shadows='cast' needs directional lights and an orthographic camera"),
         (dict(scene=ds.sphere((8, 8), 2, center=(50, 50))), "empty mask"),
     ],
 )

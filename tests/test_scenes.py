@@ -152,3 +152,41 @@ def test_bad_input(factory, match):
 def test_registry_lists_the_scenes():
     assert ds.available_scenes() == ("cylinder", "ellipsoid", "peaks", "ramp_with_step",
                                      "ripple", "sphere", "terrain", "vase")
+
+
+@pytest.mark.parametrize("name", ["cylinder", "ellipsoid", "vase", "ripple", "peaks", "terrain",
+                                  "ramp_with_step"])
+def test_perspective_first_hit_on_the_surface(name):
+    K = np.array([[260.0, 0, 40.5], [0, 250.0, 30.0], [0, 0, 1]])
+    scene = ds.get_scene(name, shape=(60, 80))
+    x, y = pixel_grid((60, 80))
+    inside, depth, normals, pts = scene.perspective(x, y, K)
+    assert inside.any() and np.all(depth[inside] > 0)
+    fx = K[0, 0]
+    rx, ry = (x - K[0, 2]) / fx, (y - K[1, 2]) / K[1, 1]
+    tau = depth / fx
+    # The hit lies on the surface: the orthographic height there equals the ray's height ...
+    xs, ys = K[0, 2] + tau * rx * fx, K[1, 2] + tau * ry * fx
+    z = scene.surface(np.where(inside, xs, 0), np.where(inside, ys, 0))[1]
+    np.testing.assert_allclose(z[inside], (fx * (1 - tau))[inside], atol=1e-6)
+    # ... and nothing of the surface lies on the ray before it (sampled every 0.05 px of height).
+    sel = np.flatnonzero(inside.ravel())[::7]
+    for k in np.linspace(0.05, 40, 800):
+        t = tau.ravel()[sel] - k / fx
+        xx = K[0, 2] + t * rx.ravel()[sel] * fx
+        yy = K[1, 2] + t * ry.ravel()[sel] * fx
+        ins, zz, _ = scene.surface(xx, yy)
+        assert not np.any(ins & (zz > fx * (1 - t) + 1e-9))
+    # Normals are the surface's at the hit, facing the camera.
+    view = -pts[inside] / np.linalg.norm(pts[inside], axis=1, keepdims=True)
+    assert np.all((normals[inside] * view).sum(1) > -1e-9)
+
+
+def test_perspective_render_of_a_height_field_and_a_contour():
+    K = np.array([[300.0, 0, 47.5], [0, 300.0, 39.5], [0, 0, 1]])
+    b = ds.render(ds.ellipsoid((80, 96)), "lambert", [0, 0, 1], camera=K)
+    pts = np.concatenate(b.contour)
+    # The marching-squares silhouette of the 4x mask sits between inside and outside pixels.
+    inside = ds.ellipsoid((80, 96)).perspective(pts[:, 0], pts[:, 1], K)[0]
+    assert 0.2 < inside.mean() < 0.8
+    assert ds.render(ds.peaks((40, 40)), "lambert", [0, 0, 1], camera=K).contour == []
