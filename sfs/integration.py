@@ -62,7 +62,8 @@ class IntegrationResult:
     iterations : int
         Solver iterations (CG iterations; for "bilateral" the reweighting rounds).
     residual : float
-        RMS of the gradient residual over the equations used.
+        RMS over the equations of the weighted residual ``c (D z - g)`` (``"poisson"``,
+        ``"bilateral"``; NaN for ``"fft"`` and ``"dct"``, which do not form the equations).
     components : int
         Connected parts of the mask, integrated separately.
     method : str
@@ -400,8 +401,9 @@ def _bilateral(grid: _Grid, gu, gv, c, prior, *, k: float, tol: float, max_iter:
                                                                               1e-300):
             break
         energy_prev = energy
-    res = float(np.sqrt(sum(float((w[k_] * (ops[k_] @ z - tg[k_]) ** 2).sum()) for k_ in ops)
-                        / max(sum(v.size for v in w.values()), 1) * 2))
+    num = sum(float((w[k_] * (ops[k_] @ z - tg[k_]) ** 2).sum()) for k_ in ops)
+    den = sum(float(w[k_].sum()) for k_ in ops)
+    res = float(np.sqrt(num / den)) if den > 0 else 0.0  # weighted RMS of c (D z - g)
     return z, rounds, total_its, res, ncomp, labels
 
 
