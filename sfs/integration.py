@@ -431,7 +431,9 @@ def integrate(normals: Any, mask: Any = None, *, method: str | Callable | None =
         Intrinsics (OpenCV, 0-based pixels): perspective integration of log depth.
     prior : (depth, weight), optional
         ``"poisson"`` / ``"bilateral"``: a depth map (NaN where unknown) fused with the normals
-        with this weight per pixel (log depth when perspective).
+        with this weight per pixel, relative to one normal equation of unit ``c``. Perspective
+        priors act on log depth; their weight is multiplied by ``f_x f_y`` there, because the
+        perspective equations are scaled by ``c = sqrt(f_x f_y) |n . ray|``.
     k : float
         Bilateral sharpness (Cao et al.'s k; 2 there).
     tol : float, optional
@@ -475,6 +477,7 @@ def integrate(normals: Any, mask: Any = None, *, method: str | Callable | None =
         if K is not None:
             with np.errstate(divide="ignore", invalid="ignore"):
                 zp = np.where(zp > 0, np.log(zp), np.nan)
+            lam *= K[0, 0] * K[1, 1]  # the scale of the perspective equations (see above)
         prior = (zp, lam)
     gu, gv, c = normals_to_log_gradients(n, m, K)
     history: list = []

@@ -192,6 +192,8 @@ def _lstsq_grey_fast(imgs: np.ndarray, L: np.ndarray, m: np.ndarray):
         valid &= mf
     inv = np.divide(1.0, norm, out=np.zeros_like(norm), where=valid)
     b *= inv
+    if not valid.all():
+        b[:, ~valid] = 0.0  # zero outside the mask, even where the images hold NaN there
     albedo = np.multiply(norm, np.pi, out=norm)
     if not valid.all():
         albedo[~valid] = 0.0
@@ -238,7 +240,10 @@ def _robust(I3: np.ndarray, L: np.ndarray, *, low: float, high: float, iteration
     order = np.argsort(I, axis=0)
     rank = np.empty_like(order)
     np.put_along_axis(rank, order, np.arange(k)[:, None].repeat(m, axis=1), axis=0)
-    keep = (rank >= int(round(low * k))) & (rank < k - int(round(high * k)))
+    # Trim, but keep at least 3 lights per pixel (with K = 3 nothing is trimmed).
+    n_low = min(int(round(low * k)), max(k - 3, 0))
+    n_high = min(int(round(high * k)), max(k - 3 - n_low, 0))
+    keep = (rank >= n_low) & (rank < k - n_high)
     W = (keep & (I > 0)).astype(float)
     b, ok = _weighted_lstsq(I, W, L)
     for _ in range(iterations):
@@ -254,12 +259,16 @@ def _robust(I3: np.ndarray, L: np.ndarray, *, low: float, high: float, iteration
         scale = np.where((nlit > 0) & np.isfinite(med) & (med > 0), 1.4826 * med, 1e-12)
         u = r / (4.685 * scale)
         W = np.where(lit & (np.abs(u) < 1), (1 - u * u) ** 2, 0.0)
-        history.append(float(np.nanmean(np.where(W > 0, r * r, np.nan))))
-        b_new, ok = _weighted_lstsq(I, W, L)
-        if np.max(np.abs(b_new - b)) < 1e-10 * max(np.abs(b).max(), 1e-300):
-            b = b_new
-            break
+        with np.errstate(invalid="ignore"):
+            history.append(float(np.nanmean(np.where(W > 0, r * r, np.nan))))
+        b_new, ok_new = _weighted_lstsq(I, W, L)
+        # A pixel whose reweighted lights no longer span 3-D keeps its previous estimate.
+        b_new = np.where(ok_new[:, None], b_new, b)
+        ok |= ok_new
+        done = np.max(np.abs(b_new - b)) < 1e-10 * max(np.abs(b).max(), 1e-300)
         b = b_new
+        if done:
+            break
     return b, ok, W > 0
 
 

@@ -133,3 +133,15 @@ def test_bad_input(kwargs, match):
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         integrate(args.pop("normals"), args.pop("mask"), **args)
+
+
+def test_perspective_prior_weight_is_relative_to_one_equation():
+    K = np.array([[200.0, 0, 19.5], [0, 200.0, 14.5], [0, 0, 1]])
+    n = np.tile([0.0, 0.0, 1.0], (30, 40, 1))
+    depth = np.full((30, 40), 100.0)
+    depth[:, 20:] = 110.0  # a step the normals cannot see
+    prior = np.full((30, 40), np.nan)
+    prior[::6] = depth[::6]
+    res = integrate(n, method="bilateral", K=K, prior=(prior, 0.1))
+    ratio = np.median(res.depth[:, 25:]) / np.median(res.depth[:, :15])
+    assert ratio == pytest.approx(1.1, abs=5e-3)

@@ -186,3 +186,26 @@ def test_read_folder_plain_layout(tmp_path):
         read_folder(tmp_path)
     with pytest.raises(ValueError, match="does not exist"):
         read_folder(tmp_path / "nope")
+
+
+def test_three_images_are_enough_for_every_method():
+    lights = ds.DirectionalLights([[0.3, 0.2, 1.0], [-0.3, 0.25, 1.0], [0.05, -0.35, 1.0]])
+    b = ds.render(ds.sphere((24, 24), 8), OrenNayar(sigma=0.3, variant="qualitative"), lights,
+                  supersample=1)
+    lit = (np.einsum("hwc,kc->khw", b.normals, lights.directions) > 0).all(0) & b.mask
+    for method, model in (("lstsq", "lambert"), ("robust", "lambert"), ("l1", "lambert"),
+                          ("model", OrenNayar(sigma=0.3, variant="qualitative"))):
+        res = photometric_stereo(b.images, lights.directions, b.mask, model=model,
+                                 method=method)
+        assert res.valid[lit].all(), method
+    assert _mean_err(res, b, lit) < 1e-3
+
+
+def test_lstsq_zero_outside_the_mask_even_with_nan_there():
+    b = ds.render(SPHERE, Lambert(), LIGHTS, supersample=1)
+    imgs = b.images.copy()
+    mask = np.ones((40, 40), bool)
+    mask[:, :4] = False
+    imgs[:, :, :4] = np.nan
+    res = photometric_stereo(imgs, LIGHTS.directions, mask, method="lstsq")
+    assert np.all(res.normals[~mask] == 0) and np.all(res.albedo[~mask] == 0)
