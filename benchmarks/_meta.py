@@ -38,6 +38,17 @@ def metadata(seed: int | None = None) -> dict[str, Any]:
     }
 
 
+def data_dir() -> Path:
+    """The real data: $SFS_DATA, else ../shared/data beside the checkout (exits when absent)."""
+    import sys
+
+    env = os.environ.get("SFS_DATA")
+    p = Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "data"
+    if not p.is_dir():
+        sys.exit(f"real data not found at {p}: set SFS_DATA")
+    return p
+
+
 def write_json(name: str, payload: dict[str, Any], out: str | os.PathLike | None = None) -> Path:
     path = Path(out) if out else RESULTS / f"{name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -16,7 +16,6 @@ Prints tables and writes ``benchmarks/results/integration.json``.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -25,20 +24,13 @@ import numpy as np
 from scipy.fft import dctn, idctn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _meta import best_of, metadata, write_json  # noqa: E402
+from _meta import best_of, data_dir, metadata, write_json  # noqa: E402
 
 import datasets_synth as ds  # noqa: E402
 from sfs import integrate  # noqa: E402
 
 DILIGENT = ("bear", "buddha", "cat", "cow", "goblet", "harvest", "pot1", "pot2", "reading")
 
-
-def data_dir() -> Path:
-    env = os.environ.get("SFS_DATA")
-    p = Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "data"
-    if not p.is_dir():
-        sys.exit(f"real data not found at {p}: set SFS_DATA")
-    return p
 
 
 def main(argv=None) -> int:

@@ -15,7 +15,6 @@ Prints a table and writes ``benchmarks/results/ps.json``. Needs ../shared/data (
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -23,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _meta import best_of, metadata, write_json  # noqa: E402
+from _meta import best_of, data_dir, metadata, write_json  # noqa: E402
 
 import datasets_synth as ds  # noqa: E402
 from reflectance import Lambert, OrenNayar, Wolff  # noqa: E402
@@ -31,13 +30,6 @@ from sfs import error_summary, photometric_stereo, read_diligent  # noqa: E402
 
 OBJECTS = ("ball", "bear", "buddha", "cat", "cow", "goblet", "harvest", "pot1", "pot2", "reading")
 
-
-def data_dir() -> Path:
-    env = os.environ.get("SFS_DATA")
-    p = Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "data"
-    if not p.is_dir():
-        sys.exit(f"real data not found at {p}: set SFS_DATA")
-    return p
 
 
 def main(argv=None) -> int:

@@ -38,6 +38,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from ._checks import as_mask
+
 log = logging.getLogger(__name__)
 
 __all__ = ["integrate", "IntegrationResult", "INTEGRATION_METHODS", "normals_to_log_gradients"]
@@ -92,15 +94,7 @@ def _check_inputs(normals, mask, K):
     if n.ndim != 3 or n.shape[-1] != 3 or n.shape[0] < 2 or n.shape[1] < 2:
         raise ValueError(f"normals must have shape (H, W, 3) with H, W >= 2, got {n.shape}")
     h, w = n.shape[:2]
-    if mask is None:
-        m = np.ones((h, w), bool)
-    else:
-        m = np.asarray(mask)
-        if m.shape != (h, w):
-            raise ValueError(f"mask must have shape (H, W) = {(h, w)}, got {m.shape}")
-        m = m.astype(bool)
-    if not m.any():
-        raise ValueError("mask is empty (no pixel to integrate)")
+    m = as_mask(mask, (h, w), what="integrate")
     with np.errstate(over="ignore", invalid="ignore"):
         finite = np.isfinite(np.add.reduce(n if m.all() else n[m], axis=None))
     if not finite:

@@ -35,6 +35,8 @@ import numpy as np
 from reflectance import Lambert, get_model
 from reflectance._base import ReflectanceModel
 
+from ._checks import as_mask
+
 __all__ = ["photometric_stereo", "PSResult", "PS_METHODS"]
 
 log = logging.getLogger(__name__)
@@ -110,15 +112,7 @@ def _prepare_images(images: Any, mask: Any, intensities: Any):
     k, h, w = imgs.shape[:3]
     if k < 3:
         raise ValueError(f"photometric stereo needs at least 3 images, got {k}")
-    if mask is None:
-        m = np.ones((h, w), bool)
-    else:
-        m = np.asarray(mask)
-        if m.shape != (h, w):
-            raise ValueError(f"mask must have shape (H, W) = {(h, w)}, got {m.shape}")
-        m = m.astype(bool)
-    if not m.any():
-        raise ValueError("mask is empty (no pixel to solve)")
+    m = as_mask(mask, (h, w))
     if intensities is not None:
         e = np.asarray(intensities, dtype=np.float64)
         c = imgs.shape[3] if imgs.ndim == 4 else None

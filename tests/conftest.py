@@ -20,6 +20,14 @@ def data_dir() -> Path | None:
     return cand if cand.is_dir() else None
 
 
+# Marks for tests that need ../shared/data (or $SFS_DATA): skipped with the reason when absent.
+REALDATA = [
+    pytest.mark.realdata,
+    pytest.mark.skipif(data_dir() is None, reason="real data not found: set SFS_DATA or put "
+                       "../shared/data beside the checkout"),
+]
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)

@@ -4,16 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import data_dir
+from conftest import REALDATA, data_dir
 
 from sfs import integrate
 
 DATA = data_dir()
-pytestmark = [
-    pytest.mark.realdata,
-    pytest.mark.skipif(DATA is None, reason="real data not found: set SFS_DATA or put "
-                       "../shared/data beside the checkout"),
-]
+pytestmark = REALDATA
 
 
 @pytest.fixture(scope="module")
