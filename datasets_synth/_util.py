@@ -39,3 +39,24 @@ def pixel_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
 def subpixel_offsets(s: int) -> np.ndarray:
     """The ``s`` stratified offsets in (-0.5, 0.5) of an s x s supersampling grid."""
     return (np.arange(s) + 0.5) / s - 0.5
+
+
+def check_intrinsics(K: Any) -> np.ndarray:
+    """``K`` as a finite 3x3 float intrinsic matrix with fx, fy > 0 (invertible)."""
+    K = np.asarray(K, dtype=float)
+    if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 \
+            or abs(np.linalg.det(K)) < 1e-12:
+        raise ValueError(f"K must be a finite 3x3 intrinsic matrix with fx, fy > 0; got {K}")
+    return K
+
+
+def k_by_3(values: Any, name: str) -> np.ndarray:
+    """``values`` as a finite (K, 3) float array, K >= 1 (a single (3,) row is accepted)."""
+    a = np.asarray(values, dtype=float)
+    if a.ndim == 1:
+        a = a[None]
+    if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] == 0:
+        raise ValueError(f"{name} must have shape (K, 3), got {np.shape(values)}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite")
+    return a

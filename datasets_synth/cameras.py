@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from ._util import check_intrinsics
+
 __all__ = ["Orthographic", "Perspective", "as_camera"]
 
 
@@ -37,11 +39,7 @@ class Perspective:
     K: np.ndarray
 
     def __init__(self, K: Any):
-        K = np.asarray(K, dtype=float)
-        if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 \
-                or abs(np.linalg.det(K)) < 1e-12:
-            raise ValueError(f"K must be a finite 3x3 intrinsic matrix with fx, fy > 0; got {K}")
-        object.__setattr__(self, "K", K)
+        object.__setattr__(self, "K", check_intrinsics(K))
 
     def to_dict(self) -> dict:
         return {"type": "perspective", "K": self.K.tolist()}

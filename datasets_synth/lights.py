@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from ._util import k_by_3
+
 __all__ = ["DirectionalLights", "PointLights", "ring", "hemisphere", "read_lights", "as_lights"]
 
 
@@ -40,13 +42,7 @@ class DirectionalLights:
     intensities: np.ndarray
 
     def __init__(self, directions: Any, intensities: Any = None):
-        d = np.asarray(directions, dtype=float)
-        if d.ndim == 1:
-            d = d[None]
-        if d.ndim != 2 or d.shape[1] != 3 or d.shape[0] == 0:
-            raise ValueError(f"directions must have shape (K, 3), got {np.shape(directions)}")
-        if not np.all(np.isfinite(d)):
-            raise ValueError("directions must be finite")
+        d = k_by_3(directions, "directions")
         norm = np.linalg.norm(d, axis=1, keepdims=True)
         if np.any(norm == 0):
             raise ValueError("directions must be non-zero vectors")
@@ -78,13 +74,7 @@ class PointLights:
     intensities: np.ndarray
 
     def __init__(self, positions: Any, intensities: Any = None):
-        p = np.asarray(positions, dtype=float)
-        if p.ndim == 1:
-            p = p[None]
-        if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] == 0:
-            raise ValueError(f"positions must have shape (K, 3), got {np.shape(positions)}")
-        if not np.all(np.isfinite(p)):
-            raise ValueError("positions must be finite")
+        p = k_by_3(positions, "positions")
         object.__setattr__(self, "positions", p)
         object.__setattr__(self, "intensities", _intensities(intensities, p.shape[0]))
 

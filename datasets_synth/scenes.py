@@ -20,7 +20,7 @@ import numpy as np
 
 from reflectance import check_normals
 
-from ._util import as_rng, check_shape2
+from ._util import as_rng, check_intrinsics, check_shape2
 
 __all__ = [
     "Scene", "AnalyticScene", "DiscreteScene", "sphere", "cylinder", "ellipsoid", "vase", "ripple",
@@ -713,13 +713,7 @@ def _check_mask(mask, shape, name="mask"):
 
 
 def _check_K(K):
-    if K is None:
-        return None
-    K = np.asarray(K, dtype=float)
-    if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 \
-            or abs(np.linalg.det(K)) < 1e-12:
-        raise ValueError(f"K must be a finite 3x3 intrinsic matrix with fx, fy > 0; got {K}")
-    return K
+    return None if K is None else check_intrinsics(K)
 
 
 def _normals_from_depth(depth, mask, pixel_size, K):
