@@ -2,9 +2,9 @@
 
 The solvers accept any model of :mod:`reflectance`. In this release: photometric stereo
 (``photometric_stereo``), the readers of real data (``read_diligent``, ``read_folder``), metrics
-(``angular_error``, ``error_summary``) and the command line (``sfs info | render | ps``).
-Integration, shape from shading and contours arrive with their issues, under the names of
-DESIGN.md's public API.
+(``angular_error``, ``error_summary``), normal integration (``integrate``), shape from shading
+(``shape_from_shading``) and the command line (``sfs info | render | ps | integrate | sfs``).
+Contours arrive with their issue, under the name of DESIGN.md's public API.
 """
 
 from __future__ import annotations
@@ -17,7 +17,9 @@ from .integration import INTEGRATION_METHODS, IntegrationResult, integrate
 from .io import read_diligent, read_folder
 from .metrics import angular_error, error_summary
 from .photometric_stereo import PS_METHODS, PSResult, photometric_stereo
+from .shape_from_shading import SFS_METHODS, SfSResult, shape_from_shading
 
 __all__ = ["main", "__version__", "photometric_stereo", "PSResult", "PS_METHODS", "integrate",
-           "IntegrationResult", "INTEGRATION_METHODS",
+           "IntegrationResult", "INTEGRATION_METHODS", "shape_from_shading", "SfSResult",
+           "SFS_METHODS",
            "read_diligent", "read_folder", "Capture", "angular_error", "error_summary"]

@@ -253,6 +253,8 @@ def _read_array(path: str, what: str):
     img = _imread(Path(path))
     if what == "normals":  # a normal map stored as (n + 1) / 2
         return img * 2.0 - 1.0
+    if what == "image":  # grey radiance: the mean of the colour channels
+        return img.mean(axis=-1) if img.ndim == 3 else img
     return img.max(axis=-1) > 0 if img.ndim == 3 else img > 0
 
 
@@ -278,6 +280,53 @@ def _cmd_integrate(args: argparse.Namespace) -> int:
             np.savez_compressed(args.out, depth=res.depth)
         else:
             raise ValueError(f"--out must end in .npy or .npz, got {args.out!r}")
+        out["out"] = args.out
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"{res.message} in {res.time:.2f} s" + (f"; wrote {args.out}" if args.out else ""))
+    return EXIT_OK if res.success else EXIT_SOLVER_FAILURE
+
+
+def _parse_direction(text: str, flag: str):
+    try:
+        xyz = [float(v) for v in text.split(",")]
+    except ValueError:
+        xyz = []
+    if len(xyz) != 3:
+        raise ValueError(f"{flag} expects x,y,z (three numbers), got {text!r}")
+    return xyz
+
+
+def _cmd_sfs(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from reflectance import get_model
+
+    from .shape_from_shading import shape_from_shading
+
+    image = _read_array(args.image, "image")
+    if image.ndim == 3 and image.shape[-1] in (3, 4):
+        image = image[..., :3].mean(-1)
+    mask = None if args.mask is None else _read_array(args.mask, "mask")
+    K = None if args.K is None else _read_array(args.K, "K")
+    light = _parse_direction(args.light, "--light")
+    model = get_model(args.model, **_parse_params(args.param, "--param"))
+    albedo = None
+    if args.albedo is not None:
+        albedo = "estimate" if args.albedo == "estimate" else float(args.albedo)
+    extra = {} if args.max_iter is None else {"max_iter": args.max_iter}
+    res = shape_from_shading(image, light, model=model, mask=mask, K=K, albedo=albedo,
+                             irradiance=args.irradiance, method=args.method, **extra)
+    out = {"image": args.image, "method": res.method, "model": model.to_dict(),
+           "light": light, "perspective": res.perspective, "pixels": int(res.mask.sum()),
+           "iterations": res.iterations, "energy": res.energy,
+           "albedo": res.albedo if not isinstance(res.albedo, np.ndarray) else "map",
+           "time_s": res.time, "success": res.success, "message": res.message}
+    if args.out:
+        if not args.out.endswith(".npz"):
+            raise ValueError(f"--out must end in .npz, got {args.out!r}")
+        np.savez_compressed(args.out, depth=res.depth, normals=res.normals, mask=res.mask)
         out["out"] = args.out
     if args.json:
         print(json.dumps(out, indent=2))
@@ -334,6 +383,25 @@ def build_parser() -> argparse.ArgumentParser:
     p_in.add_argument("--out", default=None, metavar="FILE", help="depth to .npy or .npz")
     p_in.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p_in.set_defaults(func=_cmd_integrate)
+
+    p_s = sub.add_parser("sfs", help="shape from shading: depth and normals from one image")
+    p_s.add_argument("image", metavar="IMAGE", help="grey image (PNG/TIFF; colour is averaged) "
+                     "or .npy radiance")
+    p_s.add_argument("--light", required=True, metavar="x,y,z", help="direction toward the light")
+    p_s.add_argument("--model", default="lambert", help="reflectance model name (sfs info)")
+    p_s.add_argument("--param", action="append", metavar="K=V", help="model parameter")
+    p_s.add_argument("--mask", default=None, metavar="FILE", help="mask image or .npy")
+    p_s.add_argument("--K", default=None, metavar="FILE", help="3x3 intrinsics (.txt/.npy): "
+                     "perspective")
+    p_s.add_argument("--method", default="variational", help="variational | horn | tsai_shah")
+    p_s.add_argument("--albedo", default=None, metavar="S", help="scale of the model's radiance, "
+                     "or 'estimate'")
+    p_s.add_argument("--irradiance", type=float, default=1.0, help="irradiance of the light")
+    p_s.add_argument("--max-iter", type=int, default=None, metavar="N",
+                     help="iterations per level (variational) or in all (baselines)")
+    p_s.add_argument("--out", default=None, metavar="FILE", help="depth, normals, mask to .npz")
+    p_s.add_argument("--json", action="store_true", help="machine-readable output on stdout")
+    p_s.set_defaults(func=_cmd_sfs)
     return parser
 
 

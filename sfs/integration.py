@@ -38,7 +38,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from ._checks import as_mask
+from ._checks import as_mask, check_K
 
 log = logging.getLogger(__name__)
 
@@ -99,12 +99,7 @@ def _check_inputs(normals, mask, K):
         finite = np.isfinite(np.add.reduce(n if m.all() else n[m], axis=None))
     if not finite:
         raise ValueError("normals must be finite inside the mask (found NaN or infinity)")
-    if K is not None:
-        K = np.asarray(K, dtype=np.float64)
-        if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise ValueError(f"K must be a finite 3x3 intrinsic matrix with fx, fy > 0; got "
-                             f"shape {K.shape}")
-    return n, m, K
+    return n, m, check_K(K)
 
 
 def normals_to_log_gradients(normals: np.ndarray, mask: np.ndarray, K: np.ndarray | None):

@@ -35,7 +35,7 @@ import numpy as np
 from reflectance import Lambert, get_model
 from reflectance._base import ReflectanceModel
 
-from ._checks import as_mask
+from ._checks import as_float_image, as_mask
 
 __all__ = ["photometric_stereo", "PSResult", "PS_METHODS"]
 
@@ -98,17 +98,9 @@ class PSResult:
 
 # --------------------------------------------------------------------------- input checks
 def _prepare_images(images: Any, mask: Any, intensities: Any):
-    imgs = np.asarray(images)
+    imgs = as_float_image(images)
     if imgs.ndim not in (3, 4):
         raise ValueError(f"images must have shape (K, H, W) or (K, H, W, C), got {imgs.shape}")
-    if imgs.dtype == np.uint8:
-        imgs = imgs.astype(np.float32) / 255.0
-    elif imgs.dtype == np.uint16:
-        imgs = imgs.astype(np.float32) / 65535.0
-    elif imgs.dtype not in (np.float32, np.float64):
-        if not np.issubdtype(imgs.dtype, np.number):
-            raise ValueError(f"images must be numeric, got dtype {imgs.dtype}")
-        imgs = imgs.astype(np.float64)
     k, h, w = imgs.shape[:3]
     if k < 3:
         raise ValueError(f"photometric stereo needs at least 3 images, got {k}")

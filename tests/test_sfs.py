@@ -1,0 +1,330 @@
+"""Shape from shading: exact synthetic scenes, the sparse Gauss-Newton system against dense
+autograd, both optimisers, priors, perspective, baselines and bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+import datasets_synth as ds
+from reflectance import Lambert, Wolff, get_model
+from sfs import SFS_METHODS, angular_error, main, shape_from_shading
+from sfs.shape_from_shading import (
+    _balloon,
+    _boundary_from,
+    _boundary_pixels,
+    _Energy,
+    _normal_equations,
+    _pyramid,
+)
+
+OBLIQUE = np.array([0.5, 0.3, 0.81]) / np.linalg.norm([0.5, 0.3, 0.81])
+
+
+def _mean_err(res, bundle):
+    e = angular_error(res.normals, bundle.normals, bundle.mask)
+    return float(np.nanmean(e[bundle.mask]))
+
+
+@pytest.fixture(scope="module")
+def lambert_sphere():
+    return ds.render(ds.sphere((160, 160), 60), "lambert", OBLIQUE)
+
+
+def test_lambert_sphere_target(lambert_sphere):
+    """Issue 6: radius 60 px in 160 x 160, oblique light, known mask: <= 2 degrees."""
+    b = lambert_sphere
+    res = shape_from_shading(b.images[0], OBLIQUE, model="lambert", mask=b.mask)
+    assert res.success, res.message
+    assert _mean_err(res, b) <= 2.0
+    assert res.depth.shape == b.mask.shape and np.isnan(res.depth[~b.mask]).all()
+    assert abs(np.nanmean(res.depth)) < 1e-9  # orthographic: defined up to a constant, mean 0
+    assert res.iterations == sum(lv["iterations"] for lv in res.levels)
+    assert len(res.history) == res.iterations and res.time > 0
+    # the energy decreases along each level
+    start = 0
+    for lv in res.levels:
+        h = res.history[start:start + lv["iterations"]]
+        assert all(b_ <= a + 1e-15 for a, b_ in zip(h, h[1:], strict=False))
+        start += lv["iterations"]
+
+
+def test_sphere_from_a_flat_start():
+    """The data and boundary terms, not the balloon start, make the shape."""
+    b = lambert_sphere
+    b = ds.render(ds.sphere((96, 96), 36), "lambert", OBLIQUE)
+    res = shape_from_shading(b.images[0], OBLIQUE, model="lambert", mask=b.mask, init="flat")
+    assert res.success and _mean_err(res, b) <= 2.0
+
+
+def test_true_depth_fits_the_renderer(lambert_sphere):
+    """Consistency of the image formation with datasets_synth: at the exact depth the data
+    residual is at the discretisation level and the central normals are within 0.2 degree."""
+    b = lambert_sphere
+    m = b.mask
+    lv = _pyramid(b.images[0], m, None, None, _boundary_from("mask", m), None, None, levels=1,
+                  min_size=16)[0]
+    E = _Energy(lv, Lambert(), OBLIQUE, (0, 0, 1.0), 1.0, False, 0.0, 0.0, torch,
+                torch.float64, torch.device("cpu"))
+    x = torch.as_tensor(b.depth[m])
+    e, e_data = E.energy(x)
+    assert e_data < 2e-5  # relative mean squared error: 0.45% RMS
+    _, nc = E.normals(E.diffs(x))
+    normals = np.zeros(m.shape + (3,))
+    normals[m] = nc.numpy()
+    err = angular_error(normals, b.normals, m)
+    assert np.nanmean(err[m]) < 0.25
+
+
+@pytest.mark.parametrize("perspective", [False, True])
+def test_gauss_newton_system_equals_dense_autograd(perspective):
+    """J^T J and J^T r from the per-pixel forward-mode blocks equal the dense Jacobian's."""
+    b = ds.render(ds.sphere((14, 16), 5.5), "wolff", OBLIQUE)
+    m = b.mask
+    K = np.array([[30.0, 0.5, 7.3], [0, 28.0, 6.6], [0, 0, 1]]) if perspective else None
+    lv = _pyramid(b.images[0], m, None, K, _boundary_from("mask", m), None,
+                  (np.where(m[..., None], b.normals, 0.0), 0.3), levels=1, min_size=4)[0]
+    E = _Energy(lv, Wolff(), OBLIQUE, (0, 0, 1.0), 1.0, False, 1e-2, 0.1, torch,
+                torch.float64, torch.device("cpu"))
+    rng = np.random.default_rng(0)
+    z = _balloon(m)[m] * (0.01 if perspective else 1.0) + 0.1 * rng.standard_normal(E.n)
+    x = torch.as_tensor(z)
+    g = E.diffs(x)
+    r = E.residuals(g)
+    G = E.G()
+    H, grad = _normal_equations(E, g, r, None, G, G.T.tocsr())
+    J = torch.autograd.functional.jacobian(lambda t: E.residuals(E.diffs(t)).reshape(-1), x)
+    J = J.numpy()
+    np.testing.assert_allclose(H.toarray(), J.T @ J, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(grad, J.T @ r.reshape(-1).numpy(), rtol=1e-9, atol=1e-14)
+    # the border for the albedo scale s (albedo="estimate")
+    s0 = 1.3
+    _, _, (hxs, css, gs) = _normal_equations(E, g, E.residuals(g, s0), s0, G, G.T.tocsr(),
+                                             with_scale=True)
+
+    def res_xs(t):
+        return E.residuals(E.diffs(t[:-1]), t[-1]).reshape(-1)
+
+    Jxs = torch.autograd.functional.jacobian(res_xs, torch.cat([x, torch.tensor([s0], dtype=torch.float64)]))
+    Jxs = Jxs.numpy()
+    rs = res_xs(torch.cat([x, torch.tensor([s0], dtype=torch.float64)])).numpy()
+    np.testing.assert_allclose(hxs, Jxs[:, :-1].T @ Jxs[:, -1], rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(css, Jxs[:, -1] @ Jxs[:, -1], rtol=1e-9)
+    np.testing.assert_allclose(gs, Jxs[:, -1] @ rs, rtol=1e-9, atol=1e-15)
+    # and the energy is sum r^2: its autograd gradient is 2 J^T r
+    xt = x.clone().requires_grad_(True)
+    e, _ = E.energy(xt)
+    (ge,) = torch.autograd.grad(e, xt)
+    np.testing.assert_allclose(ge.numpy(), 2 * grad, rtol=1e-9, atol=1e-14)
+
+
+def test_lm_and_lbfgs_reach_the_same_minimum():
+    b = ds.render(ds.sphere((32, 32), 12), "lambert", OBLIQUE)
+    kw = dict(model="lambert", mask=b.mask, levels=1, init="balloon")
+    lm = shape_from_shading(b.images[0], OBLIQUE, optimizer="lm", **kw)
+    bfgs = shape_from_shading(b.images[0], OBLIQUE, optimizer="lbfgs", max_iter=3000,
+                              tol=1e-14, **kw)
+    assert lm.success
+    assert abs(lm.energy - bfgs.energy) <= 0.02 * lm.energy
+    assert np.nanmax(np.abs(lm.depth - bfgs.depth)) < 0.2
+    assert lm.iterations < bfgs.iterations / 5
+
+
+@pytest.fixture(scope="module")
+def wolff_sphere():
+    return ds.render(ds.sphere((64, 64), 24), Wolff(n=1.5), OBLIQUE)
+
+
+def test_wolff_sphere_solved_with_wolff_and_with_lambert(wolff_sphere):
+    """The model matters: the Wolff image with Wolff <= 2 degrees; Lambert does worse."""
+    b = wolff_sphere
+    w = shape_from_shading(b.images[0], OBLIQUE, model=Wolff(n=1.5), mask=b.mask)
+    lam = shape_from_shading(b.images[0], OBLIQUE, model="lambert", mask=b.mask,
+                             albedo="estimate")
+    ew, el = _mean_err(w, b), _mean_err(lam, b)
+    assert w.success and ew <= 2.0
+    assert el > ew + 0.5
+
+
+def test_oren_nayar_sphere():
+    model = get_model("oren_nayar", sigma=0.3)
+    b = ds.render(ds.sphere((64, 64), 24), model, OBLIQUE)
+    res = shape_from_shading(b.images[0], OBLIQUE, model=model, mask=b.mask)
+    assert res.success and _mean_err(res, b) <= 6.0  # 5.4 here (see benchmarks/bench_sfs.py)
+
+
+def test_albedo_estimate_and_known_albedo():
+    b = ds.render(ds.sphere((64, 64), 24), Lambert(albedo=0.6), OBLIQUE)
+    est = shape_from_shading(b.images[0], OBLIQUE, model="lambert", mask=b.mask,
+                             albedo="estimate")
+    # one image cannot separate albedo from slope well: the smoothness prior tilts the balance
+    # (0.69 here, normals still within 3 degrees); the known albedo is the accurate setting
+    assert abs(est.albedo - 0.6) < 0.2 * 0.6 and _mean_err(est, b) <= 3.0
+    known = shape_from_shading(b.images[0], OBLIQUE, model="lambert", mask=b.mask, albedo=0.6)
+    assert known.albedo == 0.6 and _mean_err(known, b) <= 2.0
+    amap = np.full(b.mask.shape, 0.6)
+    mapped = shape_from_shading(b.images[0], OBLIQUE, model="lambert", mask=b.mask,
+                                albedo=amap)
+    np.testing.assert_allclose(mapped.normals, known.normals, atol=1e-8)
+    # the SfS habit rho n.l: Lambert(albedo=rho) with irradiance pi
+    img = 0.6 * np.clip(b.normals @ OBLIQUE, 0, None)
+    habit = shape_from_shading(img, OBLIQUE, model="lambert", mask=b.mask, albedo=0.6,
+                               irradiance=math.pi)
+    assert _mean_err(habit, b) <= 2.0
+
+
+def test_priors():
+    b = ds.render(ds.sphere((64, 64), 24), "lambert", OBLIQUE)
+    m = b.mask
+    # known normals everywhere pin the shape
+    res = shape_from_shading(b.images[0], OBLIQUE, model="lambert", mask=m,
+                             normal_prior=(b.normals, 10.0), init="flat")
+    assert _mean_err(res, b) < 1.0
+    # known depth at a few pixels fixes the free constant: depth is then absolute
+    dp = np.full(m.shape, np.nan)
+    dp[32, 32], dp[20, 40] = b.depth[32, 32], b.depth[20, 40]
+    res = shape_from_shading(b.images[0], OBLIQUE, model="lambert", mask=m,
+                             depth_prior=(dp, 1.0))
+    off = np.nanmedian(res.depth[m] - b.depth[m])
+    assert abs(off) < 1.0 and _mean_err(res, b) <= 2.0
+
+
+def test_vase_with_known_boundary_depth():
+    """The classic vase under frontal light (Zhang et al. 1999): <= 5 degrees with the depth of
+    the silhouette known (the Dirichlet setting of the SfS literature) and the occluding
+    contour given by the renderer (the flat cuts are not occluding)."""
+    b = ds.render(ds.vase((160, 128)), "lambert", [0, 0, 1])
+    dp = np.where(_boundary_pixels(b.mask), b.depth, np.nan)
+    res = shape_from_shading(b.images[0], [0, 0, 1], model="lambert", mask=b.mask,
+                             boundary=b.contour, depth_prior=(dp, 1.0), max_iter=100)
+    assert _mean_err(res, b) <= 5.0
+
+
+def test_perspective_sphere():
+    K = np.array([[4000.0, 0, 31.5], [0, 4000.0, 31.5], [0, 0, 1]])
+    b = ds.render(ds.sphere((64, 64), 24, distance=80000.0), "lambert", OBLIQUE, camera=K)
+    ortho = ds.render(ds.sphere((64, 64), 24), "lambert", OBLIQUE)
+    weak = shape_from_shading(b.images[0], OBLIQUE, model="lambert", mask=b.mask, K=K)
+    flat = shape_from_shading(ortho.images[0], OBLIQUE, model="lambert", mask=ortho.mask)
+    assert weak.perspective and weak.success
+    assert np.all(weak.depth[b.mask] > 0)
+    assert abs(np.exp(np.mean(np.log(weak.depth[b.mask]))) - 1) < 1e-9  # geometric mean 1
+    assert abs(_mean_err(weak, b) - _mean_err(flat, ortho)) < 0.3
+    K2 = np.array([[80.0, 0, 31.5], [0, 80.0, 31.5], [0, 0, 1]])
+    strong = ds.render(ds.sphere((64, 64), 24, distance=240.0), "lambert", OBLIQUE, camera=K2)
+    res = shape_from_shading(strong.images[0], OBLIQUE, model="lambert", mask=strong.mask, K=K2)
+    assert res.success and _mean_err(res, strong) <= 5.0
+    d, g = res.depth[strong.mask], strong.depth[strong.mask]
+    s = np.median(g / d)
+    assert np.mean(np.abs(s * d - g)) / np.mean(g) < 0.03
+
+
+def test_baselines_run_and_horn_recovers_the_sphere():
+    b = ds.render(ds.sphere((64, 64), 24), "lambert", OBLIQUE)
+    horn = shape_from_shading(b.images[0], OBLIQUE, model="lambert", mask=b.mask,
+                              method="horn", max_iter=2000)
+    assert horn.method == "horn" and _mean_err(horn, b) <= 10.0
+    assert horn.history[-1] < horn.history[0]
+    ts = shape_from_shading(b.images[0], OBLIQUE, model="lambert", mask=b.mask,
+                            method="tsai_shah", max_iter=200)
+    assert ts.method == "tsai_shah" and np.isfinite(ts.depth[b.mask]).all()
+    assert np.allclose(np.linalg.norm(ts.normals[b.mask], axis=-1), 1)
+    with pytest.raises(ValueError, match="orthographic"):
+        shape_from_shading(b.images[0], OBLIQUE, mask=b.mask, method="horn", K=np.eye(3))
+    assert set(SFS_METHODS) == {"variational", "horn", "tsai_shah"}
+
+
+def test_callback_stops_and_integer_images():
+    b = ds.render(ds.sphere((48, 48), 18), "lambert", OBLIQUE)
+    seen = []
+
+    def stop(level, it, energy):
+        seen.append((level, it, energy))
+        if it >= 2:
+            raise StopIteration
+
+    res = shape_from_shading(b.images[0], OBLIQUE, mask=b.mask, callback=stop)
+    assert not res.success and "stopped" in res.message and len(seen) == 2
+    assert res.depth.shape == (48, 48) and np.isfinite(res.depth[b.mask]).all()
+    img8 = np.round(b.images[0] / b.images[0].max() * 255).astype(np.uint8)
+    res8 = shape_from_shading(img8, OBLIQUE, mask=b.mask, albedo=1 / b.images[0].max())
+    assert _mean_err(res8, b) < 3.0
+
+
+def test_a_callable_method():
+    def mine(image, light, *, mask, model):
+        return ("called", image.shape, tuple(np.round(light, 6)), int(mask.sum()), model.name)
+
+    out = shape_from_shading(np.ones((4, 5)), [0, 0, 2], method=mine)
+    assert out == ("called", (4, 5), (0.0, 0.0, 1.0), 20, "lambert")
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(light=None), "light is required"),
+    (dict(light=[0, 0, 0]), "zero vector"),
+    (dict(light=[0, np.nan, 1]), "finite"),
+    (dict(light=[0, 0, 1, 0]), "shape"),
+    (dict(light=[0.3, 0, -1]), "below the image plane"),
+    (dict(mask=np.ones((5, 5), bool)), "mask must have shape"),
+    (dict(mask=np.zeros((6, 6), bool)), "mask is empty"),
+    (dict(image=np.full((6, 6), np.nan)), "finite inside the mask"),
+    (dict(image=-np.ones((6, 6))), ">= 0"),
+    (dict(image=np.zeros((6, 6))), "zero everywhere"),
+    (dict(image=np.ones((6, 6, 3))), "one grey image"),
+    (dict(image=np.array([["a"] * 6] * 6)), "real numbers"),
+    (dict(method="nope"), "method must be one of"),
+    (dict(albedo="guess"), "albedo must be"),
+    (dict(albedo=np.ones((2, 2))), "albedo must be a number or have shape"),
+    (dict(K=np.eye(2)), "K must be"),
+    (dict(view=[0, 1, 1]), "view must be"),
+    (dict(irradiance=0.0), "irradiance"),
+    (dict(smoothness=-1.0), "smoothness"),
+    (dict(max_iter=0), "max_iter"),
+    (dict(optimizer="adam"), "optimizer"),
+    (dict(init="sphere"), "init must be"),
+    (dict(init=np.zeros((3, 3))), "init depth must have shape"),
+    (dict(boundary="edges"), "boundary must be"),
+    (dict(boundary=np.ones((3, 3), bool)), "boundary map must have shape"),
+    (dict(depth_prior=(np.zeros((6, 6)), -1.0)), "weight"),
+    (dict(depth_prior=np.zeros((6, 6))), "depth_prior must be"),
+    (dict(normal_prior=(np.zeros((6, 6)), 1.0)), "normal_prior values must have shape"),
+    (dict(method="horn", albedo="estimate"), "known albedo"),
+])
+def test_bad_input(kwargs, match):
+    args = dict(image=np.full((6, 6), 0.2), light=[0, 0, 1], mask=np.ones((6, 6), bool))
+    args.update(kwargs)
+    image, light = args.pop("image"), args.pop("light")
+    with pytest.raises(ValueError, match=match):
+        shape_from_shading(image, light, **args)
+
+
+def test_cli_sfs(tmp_path, capsys):
+    b = ds.render(ds.sphere((48, 48), 18), "lambert", OBLIQUE)
+    np.save(tmp_path / "img.npy", b.images[0])
+    np.save(tmp_path / "mask.npy", b.mask)
+    light = ",".join(f"{v:.6f}" for v in OBLIQUE)
+    assert main(["sfs", str(tmp_path / "img.npy"), "--light", light, "--mask",
+                 str(tmp_path / "mask.npy"), "--out", str(tmp_path / "out.npz"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["success"] and out["method"] == "variational" and out["pixels"] == b.mask.sum()
+    with np.load(tmp_path / "out.npz") as d:
+        e = angular_error(d["normals"], b.normals, b.mask)
+        assert np.nanmean(e[b.mask]) < 3.0
+    assert main(["sfs", str(tmp_path / "img.npy"), "--light", "0,0"]) == 1
+    assert "--light expects x,y,z" in capsys.readouterr().err
+    assert main(["sfs", str(tmp_path / "img.npy"), "--light", "0,0,-1"]) == 1
+    assert "below the image plane" in capsys.readouterr().err
+    proc = subprocess.run([sys.executable, "-m", "sfs.cli", "sfs", str(tmp_path / "img.npy"),
+                           "--light", light, "--mask", str(tmp_path / "mask.npy"),
+                           "--method", "horn", "--max-iter", "50"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode in (0, 2) and "horn" in proc.stdout, proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "sfs.cli", "sfs", str(tmp_path / "nope.npy"),
+                           "--light", light], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1 and "cannot read image" in proc.stderr.strip().splitlines()[-1]
