@@ -1179,7 +1179,8 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
         depth[out_mask] = x[out_mask] - (0.0 if dprior is not None else x[out_mask].mean())
     else:
         lz = x[out_mask] - (0.0 if dprior is not None else x[out_mask].mean())
-        depth[out_mask] = np.exp(lz)
+        with np.errstate(over="ignore"):
+            depth[out_mask] = np.exp(lz)  # a diverged log depth shows as inf: success False
     alb = s_est if estimate else (None if s_map is None else
                                   (float(s_map.flat[0]) if np.all(s_map == s_map.flat[0])
                                    else s_map))
