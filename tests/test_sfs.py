@@ -111,9 +111,9 @@ def test_gauss_newton_system_equals_dense_autograd(perspective):
     def res_xs(t):
         return E.residuals(E.diffs(t[:-1]), t[-1]).reshape(-1)
 
-    Jxs = torch.autograd.functional.jacobian(res_xs, torch.cat([x, torch.tensor([s0], dtype=torch.float64)]))
-    Jxs = Jxs.numpy()
-    rs = res_xs(torch.cat([x, torch.tensor([s0], dtype=torch.float64)])).numpy()
+    xs = torch.cat([x, torch.tensor([s0], dtype=torch.float64)])
+    Jxs = torch.autograd.functional.jacobian(res_xs, xs).numpy()
+    rs = res_xs(xs).numpy()
     np.testing.assert_allclose(hxs, Jxs[:, :-1].T @ Jxs[:, -1], rtol=1e-9, atol=1e-14)
     np.testing.assert_allclose(css, Jxs[:, -1] @ Jxs[:, -1], rtol=1e-9)
     np.testing.assert_allclose(gs, Jxs[:, -1] @ rs, rtol=1e-9, atol=1e-15)
