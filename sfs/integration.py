@@ -45,8 +45,10 @@ log = logging.getLogger(__name__)
 __all__ = ["integrate", "IntegrationResult", "INTEGRATION_METHODS", "normals_to_log_gradients"]
 
 INTEGRATION_METHODS = ("fft", "dct", "poisson", "bilateral")
-_REBUILD = 8  # rebuild the multigrid hierarchy every 8 reweighting rounds
 _CG_TOL_BILATERAL = 1e-3  # per-round CG tolerance (the authors use 1e-3 too)
+# Bilateral: new Galerkin coarse operators for a round when the previous round's CG needed at
+# least this many iterations (below, the weights have nearly settled and the old ones do).
+_REFRESH_MIN_ITS = 6
 
 
 @dataclass
@@ -301,95 +303,272 @@ def _add_prior(A, bvec, prior, grid):
     return (A + sp.diags(wvec)).tocsr(), bvec + wvec * np.where(ok, zp, 0.0)
 
 
+class _SmoothedAggregation:
+    """Smoothed-aggregation multigrid for a symmetric M-matrix, all in CSR, used as a
+    preconditioner: one V-cycle with one forward Gauss-Seidel sweep before the coarse
+    correction and one backward sweep after (a symmetric preconditioner).
+
+    The same construction as ``pyamg.smoothed_aggregation_solver(A, symmetry="symmetric",
+    max_coarse=500, smooth=("jacobi", {"weighting": "local"}))`` (symmetric strength with
+    theta 0, standard aggregation, the constant candidate improved by four symmetric
+    Gauss-Seidel sweeps on A B = 0, one Jacobi step with the row-wise Gershgorin weight,
+    omega 4/3, Galerkin coarse operators, a pseudo-inverse on the coarsest level), built
+    from pyamg's kernels. pyamg keeps the coarse levels in BSR with 1 x 1 blocks, whose
+    duplicate summing and block kernels made its setup 4x and its cycle 2.5x slower here.
+    """
+
+    def __init__(self, A: sp.csr_matrix, *, max_coarse: int = 500, max_levels: int = 10):
+        from pyamg import amg_core
+        from pyamg.aggregation import fit_candidates, standard_aggregation
+        from pyamg.strength import symmetric_strength_of_connection
+
+        self._gs = amg_core.gauss_seidel
+        B = np.ones(A.shape[0])
+        zero = np.zeros(A.shape[0])
+        for _ in range(4):  # pyamg's default improve_candidates on the finest level
+            self._sweep(A, B, zero, forward=True)
+            self._sweep(A, B, zero, forward=False)
+        B = B[:, None]
+        self.levels = []  # (A, P, R) per level but the coarsest
+        while len(self.levels) + 1 < max_levels and A.shape[0] > max_coarse:
+            C = symmetric_strength_of_connection(A, 0.0)
+            agg, _ = standard_aggregation(C)
+            T, B = fit_candidates(agg, B)
+            T = sp.csr_matrix(T)
+            absA = sp.csr_matrix((np.abs(A.data), A.indices, A.indptr), shape=A.shape)
+            d = absA @ np.ones(A.shape[0])
+            dinv = np.zeros_like(d)
+            dinv[d != 0] = (4.0 / 3.0) / d[d != 0]
+            S = sp.csr_matrix((A.data * np.repeat(dinv, np.diff(A.indptr)), A.indices,
+                               A.indptr), shape=A.shape)
+            P = sp.csr_matrix(T - S @ T)
+            R = sp.csr_matrix(P.T)
+            self.levels.append((A, P, R))
+            A = sp.csr_matrix(R @ A @ P)
+            A.sort_indices()
+        self.coarse = self._coarse_solver(A)
+
+    @staticmethod
+    def _coarse_solver(A):
+        # A sparse LU of the coarsest level (at most max_coarse unknowns): a dense
+        # factorisation goes through LAPACK, whose threads made it 10x slower on a busy
+        # machine (measured); positive definite here, so no pivoting is needed for it.
+        from scipy.sparse.linalg import splu
+
+        return splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A").solve
+
+    def refresh(self, A: sp.csr_matrix):
+        """The Galerkin operators of a matrix with the same pattern as the one this
+        hierarchy was built for, keeping its aggregates and prolongations."""
+        levels = []
+        for _, P, R in self.levels:
+            levels.append((A, P, R))
+            A = sp.csr_matrix(R @ (A @ P))
+        self.levels = levels
+        self.coarse = self._coarse_solver(A)
+
+    def set_finest(self, A: sp.csr_matrix):
+        """A new finest-level matrix (same pattern), keeping the coarse levels."""
+        if self.levels:
+            self.levels[0] = (A,) + self.levels[0][1:]
+        else:
+            self.coarse = self._coarse_solver(A)
+
+    def _sweep(self, A, x, b, *, forward: bool):
+        n = A.shape[0]
+        if forward:
+            self._gs(A.indptr, A.indices, A.data, x, b, 0, n, 1)
+        else:
+            self._gs(A.indptr, A.indices, A.data, x, b, n - 1, -1, -1)
+
+    def __call__(self, b: np.ndarray, lvl: int = 0) -> np.ndarray:
+        """One V-cycle from x = 0."""
+        if lvl == len(self.levels):
+            return self.coarse(b)
+        A, P, R = self.levels[lvl]
+        x = np.zeros_like(b)
+        self._sweep(A, x, b, forward=True)
+        x += P @ self(R @ (b - A @ x), lvl + 1)
+        self._sweep(A, x, b, forward=False)
+        return x
+
+
+def _dot(x, y):
+    # numpy's own loop, not BLAS: a threaded BLAS gains nothing on vectors of this size,
+    # and on a busy machine its waiting threads doubled the wall time (measured).
+    return np.einsum("i,i->", x, y)
+
+
+def _pcg(A, b, x, M, *, rtol: float, maxiter: int):
+    """Preconditioned conjugate gradients, the iteration of ``scipy.sparse.linalg.cg``
+    (relative tolerance on the residual against ``|b|``). Returns (x, iterations, info)."""
+    bnrm = np.sqrt(_dot(b, b))
+    if bnrm == 0:
+        return np.zeros_like(b), 0, 0
+    atol2 = (rtol * bnrm) ** 2
+    x = np.zeros_like(b) if x is None else x.copy()
+    r = b - A @ x if x.any() else b.copy()
+    rho_prev, p = None, None
+    for it in range(maxiter):
+        if _dot(r, r) < atol2:
+            return x, it, 0
+        z = M(r)
+        rho = _dot(r, z)
+        if it > 0:
+            p *= rho / rho_prev
+            p += z
+        else:
+            p = z
+        q = A @ p
+        alpha = rho / _dot(p, q)
+        x += alpha * p
+        r -= alpha * q
+        rho_prev = rho
+    return x, maxiter, maxiter
+
+
 def _bilateral(grid: _Grid, gu, gv, c, prior, *, k: float, tol: float, max_iter: int,
                cg_tol: float, history: list, callback):
     """Bilateral normal integration (Cao et al. 2022) by IRLS; unknown per masked pixel.
 
     Each pixel contributes c (D^+- z - g) for the one-sided differences it has; the weights
-    compare c D^- z with c D^+ z (the pixel's own scale c, as in the authors' code)."""
+    compare c D^- z with c D^+ z (the pixel's own scale c, as in the authors' code).
+
+    Both one-sided equations across an edge (a, b) of the pixel grid act on the same
+    difference z_b - z_a: the forward one of a, c_a (z_b - z_a) ~ c_a g_a with weight w+_a,
+    and the backward one of b, c_b (z_b - z_a) ~ c_b g_b with weight w-_b. The normal
+    equations are therefore a weighted graph Laplacian over the edges,
+    A = E^T diag(s) E and b = E^T q with s = w+_a c_a^2 + w-_b c_b^2 and
+    q = w+_a c_a^2 g_a + w-_b c_b^2 g_b (E: z_b - z_a per edge), assembled each round from
+    the edge values by sparse products on a fixed pattern."""
     n = grid.n
-    ops, tg = {}, {}
-    for key in ("u+", "u-", "v+", "v-"):
-        a, b, (ii, jj) = grid.pairs[key]
-        sgn = 1.0 if key.endswith("+") else -1.0
-        g = gu if key.startswith("u") else gv
-        # c-scaled one-sided difference in the direction, against c times the pixel's gradient
-        ops[key] = sp.diags(c[ii, jj]) @ _difference(n, a, b) * sgn
-        tg[key] = c[ii, jj] * g[ii, jj]
-    # The weights pair the two one-sided differences of a pixel; index them per pixel.
-    pix = {key: grid.pairs[key][0] for key in ops}
     ncomp, labels = _components(grid)
-    pinned = np.array([np.flatnonzero(labels == c)[0] for c in range(ncomp)]) \
+    pinned = np.array([np.flatnonzero(labels == c_)[0] for c_ in range(ncomp)]) \
         if prior is None else np.array([], dtype=np.int64)
-    w = {key: np.full(pix[key].size, 0.5) for key in ops}
-    z = None
-    ml = None
-    total_its = 0
-    energy_prev = None
+    keep = np.ones(n, bool)
+    keep[pinned] = False
+    nk = int(keep.sum())
+    ridx = np.cumsum(keep) - 1  # unknown -> its number in the reduced system
 
-    # A = sum_d D_d^T W_d D_d has a fixed sparsity pattern: assemble it once, then only its
-    # values change with the weights (each equation adds c^2 w at (a, a), (b, b), -(a, b)...).
-    rows, cols, src = [], [], []
-    coef = {}
-    for key in ops:
-        a, b, (ii, jj) = grid.pairs[key]
-        cc = c[ii, jj] ** 2
-        coef[key] = cc
-        rows.append(np.r_[a, b, a, b])
-        cols.append(np.r_[a, b, b, a])
-        src.append(np.r_[np.ones(a.size), np.ones(a.size), -np.ones(a.size), -np.ones(a.size)])
-    rows, cols, sign = np.concatenate(rows), np.concatenate(cols), np.concatenate(src)
-    # Entry of the CSR data array that each contribution lands in (duplicates summed).
-    coo_to_csr = np.empty(rows.size, dtype=np.int64)
-    order = np.lexsort((cols, rows))
-    _, first = np.unique(rows[order] * n + cols[order], return_index=True)
-    slot = np.zeros(rows.size, dtype=np.int64)
-    slot[first] = 1
-    coo_to_csr[order] = np.cumsum(slot) - 1
-    uniq = np.unique(rows * n + cols)
-    indptr = np.r_[0, np.cumsum(np.bincount(uniq // n, minlength=n))]
-    indices = uniq % n
-    rhs_pix = {key: grid.pairs[key] for key in ops}
+    # Edges: the forward pairs ("u+", "v+"); the backward pairs ("u-", "v-") are the same
+    # edges seen from the other end, listed in the same (row-major) order.
+    axes = []
+    for axis, g in (("u", gu), ("v", gv)):
+        a, b, (ii, jj) = grid.pairs[axis + "+"]
+        b2, a2, (ii2, jj2) = grid.pairs[axis + "-"]
+        if not (np.array_equal(a, a2) and np.array_equal(b, b2)):  # pragma: no cover
+            raise AssertionError("forward and backward pairs out of step")
+        axes.append((a, b, c[ii, jj], c[ii2, jj2], g[ii, jj], g[ii2, jj2]))
+    ea, eb, eca, ecb, ega, egb = (np.concatenate([ax[i] for ax in axes]) for i in range(6))
+    bounds = np.cumsum([0] + [ax[0].size for ax in axes])
+    ne = ea.size
+    c2a, c2b = eca * eca, ecb * ecb
+    c2ga, c2gb = c2a * ega, c2b * egb
 
-    def system(wts):
-        vals = np.concatenate([np.tile(wts[key] * coef[key], 4) for key in ops]) * sign
-        data = np.bincount(coo_to_csr, weights=vals, minlength=uniq.size)
-        A = sp.csr_matrix((data, indices, indptr), shape=(n, n))
-        bvec = np.zeros(n)
-        for key in ops:
-            a, b, (ii, jj) = rhs_pix[key]
-            sgn = 1.0 if key.endswith("+") else -1.0
-            # D^T W (c g) with D = sgn c (z_b - z_a): + at b, - at a
-            t = sgn * wts[key] * c[ii, jj] * tg[key]
-            bvec += np.bincount(b, weights=t, minlength=n) - np.bincount(a, weights=t, minlength=n)
+    # E restricted to the free unknowns (ne x nk) gives dz = E z and b = E^T q.
+    ka, kb = keep[ea], keep[eb]
+    e_all = np.arange(ne)
+    E = sp.csr_matrix((np.r_[np.ones(int(kb.sum())), -np.ones(int(ka.sum()))],
+                       (np.r_[e_all[kb], e_all[ka]], np.r_[ridx[eb[kb]], ridx[ea[ka]]])),
+                      shape=(ne, nk))
+    Et = sp.csr_matrix(E.T)
+    # A = L(s) without the pinned unknowns: its CSR values are one sparse product with s (an
+    # edge adds s at (a, a) and (b, b), -s at (a, b) and (b, a)); the pattern is fixed.
+    # Every row gets its diagonal (zero for a pixel without neighbours, which a prior fills).
+    kk = ka & kb
+    diag = np.arange(nk)
+    rows = np.concatenate([diag, ridx[ea[ka]], ridx[eb[kb]], ridx[ea[kk]], ridx[eb[kk]]])
+    cols = np.concatenate([diag, ridx[ea[ka]], ridx[eb[kb]], ridx[eb[kk]], ridx[ea[kk]]])
+    src = np.concatenate([np.zeros(nk, np.int64), e_all[ka], e_all[kb], e_all[kk], e_all[kk]])
+    sgn = np.concatenate([np.zeros(nk), np.ones(int(ka.sum()) + int(kb.sum())),
+                          -np.ones(2 * int(kk.sum()))])
+    uniq, slot = np.unique(rows * nk + cols, return_inverse=True)
+    indptr = np.r_[0, np.cumsum(np.bincount(uniq // nk, minlength=nk))].astype(np.int32)
+    indices = (uniq % nk).astype(np.int32)
+    assemble = sp.csr_matrix((sgn, (slot, src)), shape=(uniq.size, max(ne, 1)))
+    assemble.eliminate_zeros()
+    if prior is not None:
+        zp, lam = prior
+        zp = np.asarray(zp, dtype=np.float64)[grid.mask]
+        ok = np.isfinite(zp)
+        prior_diag = np.where(ok, lam, 0.0)
+        prior_rhs = prior_diag * np.where(ok, zp, 0.0)
+        diag_slot = np.flatnonzero(uniq // nk == uniq % nk)
+
+    def system(wf, wb):
+        s = wf * c2a
+        s += wb * c2b
+        if ne == 0:
+            s = np.zeros(1)
+        q = wf * c2ga
+        q += wb * c2gb
+        data = assemble @ s
+        bvec = Et @ q
         if prior is not None:
-            A, bvec = _add_prior(A, bvec, prior, grid)
+            data[diag_slot] += prior_diag
+            bvec += prior_rhs
+        A = sp.csr_matrix((data, indices, indptr), shape=(nk, nk))
+        A.has_sorted_indices = True
+        A.has_canonical_format = True
         return A, bvec
 
+    def energy_of(dz, wf_, wb_):
+        ra = dz - ega
+        ra *= eca
+        rb = dz - egb
+        rb *= ecb
+        return float(_dot(wf_, ra * ra) + _dot(wb_, rb * rb))
+
+    wf = np.full(ne, 0.5)  # weight of the forward equation of a, per edge
+    wb = np.full(ne, 0.5)  # weight of the backward equation of b, per edge
+    zr = np.zeros(nk)
+    ml = None
+    total_its = 0
+    last_its = 0
+    energy_prev = None
+    dp = np.zeros(n)
+    dm = np.zeros(n)
     rounds = 0
     for rounds in range(1, max_iter + 1):
-        A, bvec = system(w)
-        # The multigrid hierarchy is rebuilt every _REBUILD rounds (the weights move, near 0
-        # across discontinuities) and reused as a preconditioner in between.
-        z, its, ml, _ = _solve_spd(A, bvec, z, tol=cg_tol, pinned=pinned,
-                                   ml=None if (rounds - 1) % _REBUILD == 0 else ml)
-
+        A, bvec = system(wf, wb)
+        # Multigrid: the aggregates and prolongations of the first round's matrix, with
+        # the Galerkin coarse operators of the round's own matrix (the weights move, towards
+        # 0 across discontinuities, on a fixed pattern). Rebuilding the hierarchy instead
+        # (every round, or every 8 as before) saved few iterations at 4x the cost of a
+        # refresh; once the previous round needed few iterations, only the finest level
+        # takes the new matrix.
+        if nk == 0:  # a single pixel, pinned
+            its = 0
+        else:
+            if ml is None:
+                ml = _SmoothedAggregation(A)
+            elif last_its >= _REFRESH_MIN_ITS:
+                ml.refresh(A)
+            else:
+                ml.set_finest(A)
+            zr, its, _ = _pcg(A, bvec, zr, ml, rtol=cg_tol, maxiter=2000)
+        last_its = its
         total_its += its
-        # One-sided depth differences of every pixel, full-size, for the weights.
-        diff = {key: ops[key] @ z for key in ops}
-        energy = sum(float((w[key] * (diff[key] - tg[key]) ** 2).sum()) for key in ops)
+        dz = E @ zr
+        energy = energy_of(dz, wf, wb)
         history.append(energy)
-        for axis in ("u", "v"):
-            dp = np.zeros(n)
-            dm = np.zeros(n)
-            dp[pix[axis + "+"]] = diff[axis + "+"]
-            dm[pix[axis + "-"]] = diff[axis + "-"]
-            # A missing neighbour counts as a zero difference, as in the authors' code: the
-            # pixel's one existing equation then weighs less than 1/2 at the mask's edge.
+        # New weights from the one-sided differences of every pixel (c times an edge's dz).
+        # A missing neighbour counts as a zero difference, as in the authors' code: the
+        # pixel's one existing equation then weighs less than 1/2 at the mask's edge.
+        for (a, b, *_), lo, hi in zip(axes, bounds[:-1], bounds[1:], strict=True):
+            dp[:] = 0.0
+            dm[:] = 0.0
+            dp[a] = eca[lo:hi] * dz[lo:hi]
+            dm[b] = ecb[lo:hi] * dz[lo:hi]
+            t = dm * dm
+            t -= dp * dp
+            t *= -k
             with np.errstate(over="ignore"):
-                wp = 1.0 / (1.0 + np.exp(-k * (dm * dm - dp * dp)))  # sigmoid
-            w[axis + "+"] = wp[pix[axis + "+"]]
-            w[axis + "-"] = (1.0 - wp)[pix[axis + "-"]]
+                np.exp(t, out=t)
+            t += 1.0
+            np.reciprocal(t, out=t)  # sigmoid(k (dm^2 - dp^2))
+            wf[lo:hi] = t[a]
+            wb[lo:hi] = 1.0 - t[b]
         if callback is not None:
             try:
                 callback(rounds, energy)
@@ -399,8 +578,10 @@ def _bilateral(grid: _Grid, gu, gv, c, prior, *, k: float, tol: float, max_iter:
                                                                               1e-300):
             break
         energy_prev = energy
-    num = sum(float((w[k_] * (ops[k_] @ z - tg[k_]) ** 2).sum()) for k_ in ops)
-    den = sum(float(w[k_].sum()) for k_ in ops)
+    z = np.zeros(n)
+    z[keep] = zr
+    num = energy_of(E @ zr, wf, wb)
+    den = float(wf.sum() + wb.sum())
     res = float(np.sqrt(num / den)) if den > 0 else 0.0  # weighted RMS of c (D z - g)
     return z, rounds, total_its, res, ncomp, labels
 

@@ -145,3 +145,30 @@ def test_perspective_prior_weight_is_relative_to_one_equation():
     res = integrate(n, method="bilateral", K=K, prior=(prior, 0.1))
     ratio = np.median(res.depth[:, 25:]) / np.median(res.depth[:, :15])
     assert ratio == pytest.approx(1.1, abs=5e-3)
+
+
+@pytest.mark.parametrize("with_prior", [False, True])
+def test_bilateral_small_parts_and_single_pixels(with_prior):
+    """Parts below the multigrid's coarsest size, two pixels, and a lone pixel."""
+    h, w = 12, 14
+    x, y = _grid_xy((h, w))
+    plane = 0.3 * x - 0.2 * y
+    n = np.stack([-0.3 * np.ones((h, w)), -0.2 * np.ones((h, w)), np.ones((h, w))], -1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)  # dz/du = 0.3, dz/dv = -0.2 (y up)
+    m = np.zeros((h, w), bool)
+    m[1:6, 1:8] = True
+    m[9, 2:4] = True
+    m[10, 11] = True
+    prior = None
+    if with_prior:
+        zp = np.where(m, plane, np.nan)
+        prior = (zp, 0.5)
+    res = integrate(n, m, method="bilateral", prior=prior)
+    assert res.success and res.components == 3
+    for part in (np.s_[1:6, 1:8], np.s_[9, 2:4], np.s_[10, 11]):
+        sel = np.zeros_like(m)
+        sel[part] = True
+        e = res.depth[sel] - plane[sel]
+        assert np.ptp(e) < 1e-6
+        if with_prior:
+            assert np.abs(e).max() < 1e-6
