@@ -10,7 +10,10 @@
 
 Prints tables and writes ``benchmarks/results/integration.json``.
 
-    python benchmarks/bench_integration.py [--max-size 2048] [--out FILE]
+    python benchmarks/bench_integration.py [--max-size 2048] [--out FILE] [--only diligent]
+
+``--only diligent`` runs the DiLiGenT table alone (both methods; prints it and writes no JSON
+unless ``--out`` is given).
 """
 
 from __future__ import annotations
@@ -32,15 +35,52 @@ from sfs import integrate  # noqa: E402
 DILIGENT = ("bear", "buddha", "cat", "cow", "goblet", "harvest", "pot1", "pot2", "reading")
 
 
+def _diligent(data, out):
+    """MADE and time per DiLiGenT object, both methods, into out["diligent"]."""
+    for obj in DILIGENT:
+        d = np.load(data / "diligent_normals" / f"{obj}.npz")
+        nn, mm, K, gt = d["normal"].astype(float), d["mask"] > 0, d["K"], d["depth_gt"]
+        for method in ("poisson", "bilateral"):
+            r = integrate(nn, mm, method=method, K=K)
+            s = np.median(gt[mm] / r.depth[mm])
+            made = float(np.mean(np.abs(s * r.depth[mm] - gt[mm])))
+            out["diligent"].append({"object": obj, "method": method, "made_mm": made,
+                                    "time_s": r.time, "iterations": r.iterations})
+            print(f"{obj:<8} {method:<10} MADE {made:.3f} mm  {r.time:.2f} s", file=sys.stderr)
+
+
+def _print_diligent(out):
+    print("\n| DiLiGenT (perspective) | poisson MADE (mm) | time (s) | bilateral MADE (mm) | "
+          "time (s) |\n|---|---|---|---|---|")
+    for obj in DILIGENT:
+        rp = next(r for r in out["diligent"] if r["object"] == obj and r["method"] == "poisson")
+        rb = next(r for r in out["diligent"] if r["object"] == obj and r["method"] ==
+                  "bilateral")
+        print(f"| {obj} | {rp['made_mm']:.3f} | {rp['time_s']:.2f} | {rb['made_mm']:.3f} | "
+              f"{rb['time_s']:.2f} |")
+    for method in ("poisson", "bilateral"):
+        rows = [r for r in out["diligent"] if r["method"] == method]
+        print(f"| mean / total ({method}) | {np.mean([r['made_mm'] for r in rows]):.3f} | "
+              f"{sum(r['time_s'] for r in rows):.1f} | | |")
+
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--max-size", type=int, default=2048)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--only", choices=("diligent",), default=None,
+                    help="run one part of the benchmark")
     args = ap.parse_args(argv)
     data = data_dir()
     out: dict = {"metadata": metadata(), "vase": [], "diligent": [], "dct_speed": {},
                  "scaling": []}
+
+    if args.only == "diligent":
+        _diligent(data, out)
+        _print_diligent(out)
+        if args.out:
+            print(f"wrote {write_json('integration', out, args.out)}", file=sys.stderr)
+        return 0
 
     d = np.load(data / "queau_integration_vase" / "vase.npz")
     p, q, u, m = (d["p"].astype(float), d["q"].astype(float), d["u"].astype(float),
@@ -55,16 +95,7 @@ def main(argv=None) -> int:
                             "iterations": r.iterations})
         print(f"vase {method:<10} RMSE {rmse:.4f}  {r.time:.2f} s", file=sys.stderr)
 
-    for obj in DILIGENT:
-        d = np.load(data / "diligent_normals" / f"{obj}.npz")
-        nn, mm, K, gt = d["normal"].astype(float), d["mask"] > 0, d["K"], d["depth_gt"]
-        for method in ("poisson", "bilateral"):
-            r = integrate(nn, mm, method=method, K=K)
-            s = np.median(gt[mm] / r.depth[mm])
-            made = float(np.mean(np.abs(s * r.depth[mm] - gt[mm])))
-            out["diligent"].append({"object": obj, "method": method, "made_mm": made,
-                                    "time_s": r.time, "iterations": r.iterations})
-            print(f"{obj:<8} {method:<10} MADE {made:.3f} mm  {r.time:.2f} s", file=sys.stderr)
+    _diligent(data, out)
 
     z = np.random.default_rng(0).random((1024, 1024))
     bare = best_of(lambda: idctn(dctn(z, type=2, norm="ortho"), type=2, norm="ortho"), 3)
@@ -97,18 +128,7 @@ def main(argv=None) -> int:
     print("| vase | RMSE | time (s) |\n|---|---|---|")
     for r in out["vase"]:
         print(f"| {r['method']} | {r['rmse']:.4f} | {r['time_s']:.2f} |")
-    print("\n| DiLiGenT (perspective) | poisson MADE (mm) | time (s) | bilateral MADE (mm) | "
-          "time (s) |\n|---|---|---|---|---|")
-    for obj in DILIGENT:
-        rp = next(r for r in out["diligent"] if r["object"] == obj and r["method"] == "poisson")
-        rb = next(r for r in out["diligent"] if r["object"] == obj and r["method"] ==
-                  "bilateral")
-        print(f"| {obj} | {rp['made_mm']:.3f} | {rp['time_s']:.2f} | {rb['made_mm']:.3f} | "
-              f"{rb['time_s']:.2f} |")
-    for method in ("poisson", "bilateral"):
-        rows = [r for r in out["diligent"] if r["method"] == method]
-        print(f"| mean / total ({method}) | {np.mean([r['made_mm'] for r in rows]):.3f} | "
-              f"{sum(r['time_s'] for r in rows):.1f} | | |")
+    _print_diligent(out)
     ds_ = out["dct_speed"]
     print(f"\ndct 1024^2: {ds_['dct_ms']:.1f} ms = {ds_['ratio']:.2f}x one dctn + idctn pair")
     print("\n| pixels | " + " | ".join(("fft", "dct", "poisson", "bilateral")) + " |")

@@ -312,9 +312,14 @@ class _SmoothedAggregation:
     max_coarse=500, smooth=("jacobi", {"weighting": "local"}))`` (symmetric strength with
     theta 0, standard aggregation, the constant candidate improved by four symmetric
     Gauss-Seidel sweeps on A B = 0, one Jacobi step with the row-wise Gershgorin weight,
-    omega 4/3, Galerkin coarse operators, a pseudo-inverse on the coarsest level), built
-    from pyamg's kernels. pyamg keeps the coarse levels in BSR with 1 x 1 blocks, whose
-    duplicate summing and block kernels made its setup 4x and its cycle 2.5x slower here.
+    omega 4/3, Galerkin coarse operators), built from pyamg's kernels; the coarsest level
+    is solved by a sparse LU instead of pyamg's pseudo-inverse. pyamg keeps the coarse
+    levels in BSR with 1 x 1 blocks, whose duplicate summing and block kernels made its
+    setup 4x and its cycle 2.5x slower here (measured on harvest, 56k unknowns).
+    The aggregation itself is identical up to the order in which neighbours are visited.
+
+    ``refresh(A)`` recomputes the Galerkin coarse operators of a new matrix with the same
+    pattern, keeping the aggregates and prolongations (the bilateral rounds).
     """
 
     def __init__(self, A: sp.csr_matrix, *, max_coarse: int = 500, max_levels: int = 10):
