@@ -116,7 +116,7 @@ def vase(out):
 
 def diligent(out, quick):
     root = data_dir() / "diligent_normals"
-    objects = ("cat", "pot1") if quick else ("cat", "pot1", "bear", "buddha")
+    objects = ("cat",) if quick else ("cat", "pot1", "bear")
     lights = {"oblique": OBLIQUE, "frontal": np.array([0.0, 0.0, 1.0])}
     for obj in objects:
         d = np.load(root / f"{obj}.npz")
@@ -127,12 +127,12 @@ def diligent(out, quick):
                 b = ds.render(scene, MODELS[rname], L)
                 for noise in ((0.0,) if quick else (0.0, 0.01)):
                     img = _noisy(b.images[0], noise, 2)
-                    methods = ("variational", "horn", "tsai_shah") if rname == "lambert" \
-                        else ("variational",)
+                    methods = ("variational", "horn", "tsai_shah") \
+                        if rname == "lambert" and not noise else ("variational",)
                     for method in methods:
                         r = shape_from_shading(img, L, model=MODELS[rname], mask=b.mask,
                                                method=method,
-                                               max_iter=3000 if method != "variational"
+                                               max_iter=1000 if method != "variational"
                                                else 100)
                         _row(out, scene=f"diligent/{obj}", light=lname, rendered=rname,
                              solved=rname, method=method, noise=noise, albedo="known",

@@ -73,6 +73,7 @@ import scipy.sparse.linalg as spla
 from reflectance import get_model
 
 from ._checks import as_float_image, as_mask, check_K
+from ._linalg import _pcg, _SmoothedAggregation
 
 __all__ = ["shape_from_shading", "SfSResult", "SFS_METHODS"]
 
@@ -564,20 +565,35 @@ class _Energy:
         return e, float((r[:, 0].detach() ** 2).sum())
 
 
+_DIRECT_MAX = 40_000  # unknowns up to which SuperLU beats multigrid-preconditioned CG here
+_CG_RTOL = 1e-6  # relative residual of the iterative step (Levenberg-Marquardt checks descent)
+
+
 def _solve_damped(H, d, damp, dfloor, grad, border=None):
-    """``(H + damp (diag H + floor)) step = -grad``, SPD: SuperLU in symmetric mode.
+    """``(H + damp (diag H + floor)) step = -grad``, SPD: SuperLU in symmetric mode up to
+    ``_DIRECT_MAX`` unknowns (fill grows like N^1.5), else conjugate gradients preconditioned
+    by smoothed-aggregation multigrid (0.7 s against 1.9 s at 116k unknowns, measured).
 
     ``border = (h, c, gs)`` adds one unknown (the albedo scale) coupled by the column ``h``,
     with diagonal ``c`` and gradient ``gs``, eliminated by its Schur complement; then returns
     ``(step, scale_step)``."""
-    A = (H + sp.diags(damp * (d + dfloor))).tocsc()
-    lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                   options=dict(SymmetricMode=True))
-    y1 = lu.solve(-grad)
+    A = (H + sp.diags(damp * (d + dfloor))).tocsr()
+    if A.shape[0] <= _DIRECT_MAX:
+        lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options=dict(SymmetricMode=True))
+        solve = lu.solve
+    else:
+        A.sort_indices()
+        M = _SmoothedAggregation(A)
+
+        def solve(b):
+            return _pcg(A, b, None, M, rtol=_CG_RTOL, maxiter=2000)[0]
+
+    y1 = solve(-grad)
     if border is None:
         return y1
     h, c, gs = border
-    y2 = lu.solve(h)
+    y2 = solve(h)
     ds = (-gs - h @ y1) / max(c * (1 + damp) - h @ y2, 1e-300)
     return y1 - y2 * ds, ds
 

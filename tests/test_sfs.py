@@ -22,6 +22,7 @@ from sfs.shape_from_shading import (
     _Energy,
     _normal_equations,
     _pyramid,
+    _solve_damped,
 )
 
 OBLIQUE = np.array([0.5, 0.3, 0.81]) / np.linalg.norm([0.5, 0.3, 0.81])
@@ -134,6 +135,43 @@ def test_lm_and_lbfgs_reach_the_same_minimum():
     assert abs(lm.energy - bfgs.energy) <= 0.02 * lm.energy
     assert np.nanmax(np.abs(lm.depth - bfgs.depth)) < 0.2
     assert lm.iterations < bfgs.iterations / 5
+
+
+def test_damped_step_direct_and_multigrid_cg_agree(monkeypatch):
+    # SuperLU (small systems) and smoothed-aggregation CG (large ones) solve the same SPD
+    # system, with and without the albedo border eliminated by its Schur complement; the
+    # system is a Gauss-Newton-like one: a masked grid Laplacian plus a data diagonal
+    import scipy.sparse as sp
+
+    yy, xx = np.mgrid[:48, :48]
+    m = (yy - 23.5) ** 2 + (xx - 23.5) ** 2 < 20 ** 2
+    idx = -np.ones(m.shape, int)
+    idx[m] = np.arange(m.sum())
+    rows, cols = [], []
+    for a, b in ((idx[:, :-1], idx[:, 1:]), (idx[:-1], idx[1:])):
+        ok = (a >= 0) & (b >= 0)
+        rows.append(a[ok])
+        cols.append(b[ok])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    n = int(m.sum())
+    D = sp.csr_matrix((np.r_[np.ones(r.size), -np.ones(r.size)],
+                       (np.r_[np.arange(r.size), np.arange(r.size)], np.r_[r, c])),
+                      shape=(r.size, n))
+    rng = np.random.default_rng(0)
+    H = (D.T @ D + sp.diags(rng.uniform(0.0, 0.2, n))).tocsr()
+    d = H.diagonal()
+    grad = rng.normal(size=n)
+    direct = _solve_damped(H, d, 1e-3, 1e-9, grad)
+    h = rng.normal(size=n) * 0.1  # a border that keeps the bordered system positive definite
+    border = (h, 2.0 * float(h @ _solve_damped(H, d, 1e-3, 1e-9, -h)), 0.3)
+    direct_b = _solve_damped(H, d, 1e-3, 1e-9, grad, border)
+    np.testing.assert_allclose(H @ direct + 1e-3 * (d + 1e-9) * direct, -grad, atol=1e-9)
+    monkeypatch.setattr(sys.modules["sfs.shape_from_shading"], "_DIRECT_MAX", 0)
+    cg = _solve_damped(H, d, 1e-3, 1e-9, grad)
+    cg_b = _solve_damped(H, d, 1e-3, 1e-9, grad, border)
+    assert np.linalg.norm(cg - direct) < 1e-4 * np.linalg.norm(direct)
+    assert np.linalg.norm(cg_b[0] - direct_b[0]) < 1e-4 * np.linalg.norm(direct_b[0])
+    assert cg_b[1] == pytest.approx(direct_b[1], rel=1e-4)
 
 
 @pytest.fixture(scope="module")
