@@ -156,15 +156,19 @@ def bunny(out):
     K2 = np.array([[0.5, 0, -0.25], [0, 0.5, -0.25], [0, 0, 1]]) @ K
     scene = ds.from_depth(dep2, mask=m2, K=K2)
     b = ds.render(scene, "lambert", [0, 0, 1], camera=K2)
-    for which, img, alb in (("given image", np.where(b.mask, img2, 0.0), "estimate"),
+    given = np.where(b.mask, img2, 0.0)
+    # PROVENANCE: a least-squares fit I = a.n gives a frontal light and albedo 0.639, i.e. a
+    # scale 0.639 pi on this library's Lambert radiance (albedo / pi) cos(theta_i)
+    for which, img, alb in (("given image", given, "estimate"),
+                            ("given image", given, 0.639 * np.pi),
                             ("re-rendered", b.images[0], None)):
         r = shape_from_shading(img, [0, 0, 1], model="lambert", mask=b.mask, K=K2, albedo=alb)
         dd, g = r.depth[b.mask], b.depth[b.mask]
         s = np.median(g / dd)
         _row(out, scene=f"bunny ({which})", rendered="lambert", solved="lambert",
              method="variational", noise=0.0,
-             albedo="estimated" if alb else "known", mean_deg=_err(r.normals, b.normals,
-                                                                    b.mask),
+             albedo="estimated" if isinstance(alb, str) else "known",
+             mean_deg=_err(r.normals, b.normals, b.mask),
              depth_rel_err=float(np.mean(np.abs(s * dd - g)) / np.mean(g)), time_s=r.time,
              iterations=r.iterations, success=r.success)
 
