@@ -165,7 +165,7 @@ def bunny(out):
         r = shape_from_shading(img, [0, 0, 1], model="lambert", mask=b.mask, K=K2, albedo=alb)
         dd, g = r.depth[b.mask], b.depth[b.mask]
         s = np.median(g / dd)
-        _row(out, scene=f"bunny ({which})", rendered="lambert", solved="lambert",
+        _row(out, scene=f"bunny ({which})", light="frontal", rendered="lambert", solved="lambert",
              method="variational", noise=0.0,
              albedo="estimated" if isinstance(alb, str) else "known",
              mean_deg=_err(r.normals, b.normals, b.mask),

@@ -3,8 +3,8 @@
 The solvers accept any model of :mod:`reflectance`. In this release: photometric stereo
 (``photometric_stereo``), the readers of real data (``read_diligent``, ``read_folder``), metrics
 (``angular_error``, ``error_summary``), normal integration (``integrate``), shape from shading
-(``shape_from_shading``) and the command line (``sfs info | render | ps | integrate | sfs``).
-Contours arrive with their issue, under the name of DESIGN.md's public API.
+(``shape_from_shading``), occluding-contour refinement (``refine_occluding_contour``) and the
+command line (``sfs info | render | ps | integrate | sfs | contour``).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from reflectance import __version__
 
 from .capture import Capture
 from .cli import main
+from .contour import ContourResult, refine_occluding_contour
 from .integration import INTEGRATION_METHODS, IntegrationResult, integrate
 from .io import read_diligent, read_folder
 from .metrics import angular_error, error_summary
@@ -21,5 +22,5 @@ from .shape_from_shading import SFS_METHODS, SfSResult, shape_from_shading
 
 __all__ = ["main", "__version__", "photometric_stereo", "PSResult", "PS_METHODS", "integrate",
            "IntegrationResult", "INTEGRATION_METHODS", "shape_from_shading", "SfSResult",
-           "SFS_METHODS",
+           "SFS_METHODS", "refine_occluding_contour", "ContourResult",
            "read_diligent", "read_folder", "Capture", "angular_error", "error_summary"]

@@ -335,6 +335,62 @@ def _cmd_sfs(args: argparse.Namespace) -> int:
     return EXIT_OK if res.success else EXIT_SOLVER_FAILURE
 
 
+def _cmd_contour(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from reflectance import get_model
+
+    from .contour import refine_occluding_contour
+
+    image = _read_array(args.image, "image")
+    mask = None if args.mask is None else _read_array(args.mask, "mask")
+    light = _parse_direction(args.light, "--light")
+    model = get_model(args.model, **_parse_params(args.param, "--param"))
+    res = refine_occluding_contour(image, mask, model=model, light=light, psf=args.psf)
+    out = {"image": args.image, "model": model.to_dict(), "light": light,
+           "profiles": res.profiles, "trusted": len(res.points), "iterations": res.iterations,
+           "time_s": res.time, "success": res.success, "message": res.message,
+           "points": res.points.round(4).tolist(), "normals": res.normals.round(5).tolist(),
+           "radius": res.radius.round(3).tolist(), "confidence": res.confidence.round(4).tolist(),
+           "offset": res.offset.round(4).tolist(), "curve": res.curve.tolist()}
+    if args.out:
+        if not args.out.endswith(".json"):
+            raise ValueError(f"--out must end in .json, got {args.out!r}")
+        with open(args.out, "w") as fh:
+            json.dump(out, fh)
+    if args.overlay:
+        _write_overlay(args.overlay, np.asarray(image), res)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{res.message} in {res.time:.2f} s"
+              + (f"; wrote {args.out}" if args.out else "")
+              + (f"; wrote {args.overlay}" if args.overlay else ""))
+    return EXIT_OK if res.success else EXIT_SOLVER_FAILURE
+
+
+def _write_overlay(path: str, image, res) -> None:
+    """The image in grey with the refined points, coloured by confidence (red low, green
+    high), drawn at sub-pixel positions."""
+    import cv2
+    import numpy as np
+
+    if not path.lower().endswith(".png"):
+        raise ValueError(f"--overlay must end in .png, got {path!r}")
+    g = image.astype(np.float64)
+    if g.ndim == 3:
+        g = g[..., :3].mean(-1)
+    hi = np.percentile(g, 99.5) if np.ptp(g) > 0 else 1.0
+    grey = (np.clip(g / max(hi, 1e-12), 0, 1) * 255).astype(np.uint8)
+    canvas = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+    for (x, y), c in zip(res.points, res.confidence, strict=True):
+        colour = (0, int(255 * c), int(255 * (1 - c)))
+        cv2.circle(canvas, (int(round(x * 16)), int(round(y * 16))), 8, colour, -1,
+                   lineType=cv2.LINE_AA, shift=4)
+    if not cv2.imwrite(path, canvas):
+        raise OSError(f"cannot write {path}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (subcommands are added by later issues)."""
     parser = _Parser(prog="sfs", description="Shape from shading, photometric stereo, normal "
@@ -402,6 +458,23 @@ def build_parser() -> argparse.ArgumentParser:
     p_s.add_argument("--out", default=None, metavar="FILE", help="depth, normals, mask to .npz")
     p_s.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p_s.set_defaults(func=_cmd_sfs)
+
+    p_c = sub.add_parser("contour", help="sub-pixel occluding contour, model-aware")
+    p_c.add_argument("image", metavar="IMAGE", help="grey image (PNG/TIFF; colour is averaged) "
+                     "or .npy radiance")
+    p_c.add_argument("--light", required=True, metavar="x,y,z", help="direction toward the light")
+    p_c.add_argument("--model", default="lambert", help="reflectance model name (sfs info)")
+    p_c.add_argument("--param", action="append", metavar="K=V", help="model parameter")
+    p_c.add_argument("--mask", default=None, metavar="FILE", help="coarse mask image or .npy "
+                     "(default: a low threshold from Otsu's split)")
+    p_c.add_argument("--psf", type=float, default=None, metavar="SIGMA",
+                     help="Gaussian blur of the optics beyond the pixel, px")
+    p_c.add_argument("--out", default=None, metavar="FILE.json", help="points, normals, radii, "
+                     "confidences to JSON")
+    p_c.add_argument("--overlay", default=None, metavar="FILE.png", help="the image with the "
+                     "refined points")
+    p_c.add_argument("--json", action="store_true", help="machine-readable output on stdout")
+    p_c.set_defaults(func=_cmd_contour)
     return parser
 
 
