@@ -413,16 +413,20 @@ def _init_theta(s, vals, valid, rows, R0, w1, w2, tau, wq, length):
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: no outer pixel
         bg = np.nanmedian(np.where(outer, vals, np.nan), axis=1)
     bg = np.where(np.isfinite(bg), bg, lo)
-    level = bg + 0.15 * (hi - bg)
+    level = bg + 0.05 * (hi - bg)
     above = valid & (vals > level[:, None])
     s_init = np.max(np.where(above, s, -np.inf), axis=1)
     s_init = np.where(np.isfinite(s_init), s_init + 0.5, 0.0)
     best = None
     # R from the contour's curvature (a sphere's), or from a short grid (a cylinder's
     # contour is straight)
-    for Ri in (R0, np.full(K, 2.0 * length), np.full(K, 6.0 * length),
-               np.full(K, 20.0 * length)):
-        th = np.stack([s_init, np.log(Ri), np.ones(K), np.zeros(K)], -1)
+    # and the offset from a pixel either side: the crossing moves with R (a small grid of
+    # variable projections, since the fit's valley in (offset, R) is long and curved)
+    grid = [(ds, Ri) for ds in (0.0, -1.0, 1.0)
+            for Ri in (R0, np.full(K, 2.0 * length), np.full(K, 6.0 * length),
+                       np.full(K, 20.0 * length))]
+    for ds, Ri in grid:
+        th = np.stack([s_init + ds, np.log(Ri), np.ones(K), np.zeros(K)], -1)
         _, J = _pixel_model(rows, s, th, w1, w2, tau, wq)
         A, B = J[..., 2], J[..., 3]
         ab, cost = _lsq2(A, B, vals, valid)
@@ -525,7 +529,7 @@ def _fit(s, vals, valid, rows, theta, w1, w2, tau, wq, *, length, search, max_it
 def refine_occluding_contour(image: Any, mask: Any = None, *, model: Any = "lambert",
                              light: Any = None, view: Any = (0.0, 0.0, 1.0),
                              irradiance: float = 1.0, psf: Any = None, length: float = 16.0,
-                             search: float = 6.0, width: float = 2.0, spacing: float = 1.0,
+                             search: float = 10.0, width: float = 2.0, spacing: float = 1.0,
                              smooth: float = 2.0, passes: int = 2, min_contrast: float = 0.1,
                              max_sigma: float = 0.25, max_iter: int = 40,
                              tol: float = 1e-3) -> ContourResult:
@@ -669,6 +673,17 @@ def refine_occluding_contour(image: Any, mask: Any = None, *, model: Any = "lamb
             if p == 0:
                 R0 = np.clip(1.0 / np.maximum(np.abs(kap), 1e-6), 2 * length, 500.0)
                 theta = _init_theta(s, vals, valid, rows, R0, w1, w2, tau, wq, length)
+                # strips without the contrast to be trusted are not fitted
+                span = np.max(np.where(valid, vals, -np.inf), 1) \
+                    - np.min(np.where(valid, vals, np.inf), 1)
+                lit = span >= 0.5 * min_contrast * bright
+                lit_all = lit
+                cov[~lit] = np.inf
+                sel = sel[lit]
+                rows, w1, w2, tau, wq = rows[lit], w1[lit], w2[lit], tau[lit], wq[lit]
+                s, vals, valid, uu = s[lit], vals[lit], valid[lit], uu[lit]
+                if not sel.size:
+                    break
             th = theta[sel]
             th[:, 0] = 0.0
             th, cv, it, _ = _fit(s, vals, valid, rows, th, w1, w2, tau, wq, length=length,
@@ -683,10 +698,10 @@ def refine_occluding_contour(image: Any, mask: Any = None, *, model: Any = "lamb
             # re-centre the strips that moved (or turned) on the smoothed refined curves,
             # with their normals; the others keep their fit
             c2, u2, kap2 = _reframe(c, cid, samples, smooth / spacing)
-            turned = np.einsum("ki,ki->k", u, u2) < math.cos(math.radians(2.0))
+            turned = np.einsum("ki,ki->k", u, u2) < math.cos(math.radians(3.0))
             moved = np.zeros(len(c), bool)
-            moved[sel] = np.abs(theta[sel, 0]) > 2.0
-            sel = np.nonzero(moved | turned)[0]
+            moved[sel] = np.abs(theta[sel, 0]) > search / 2
+            sel = np.nonzero((moved | turned) & lit_all)[0]
             c[sel] = c2[sel]
             u, kap = u2, kap2
     # trust
