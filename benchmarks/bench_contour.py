@@ -9,8 +9,8 @@
   (sigma 1 px, refined with and without the PSF modelled): distance to the true lines, and the
   fitted radius of curvature against the cylinder's.
 * DiLiGenT shapes (ground-truth normals, ../shared/data/diligent_normals) shaded with Wolff's
-  model: the renderer's contour is the mask's pixel boundary (no sub-pixel truth), so the
-  distance reported is to that staircase.
+  model, started from the mask eroded by 2 px: the renderer's contour is the mask's pixel
+  boundary (no sub-pixel truth), so the distance reported is to that staircase.
 * The real DiLiGenT ball photographed under its most lateral light: distance of the refined
   points to the circle fitted to DiLiGenT's mask, and the fitted radius against the circle's.
 * Speed: a 1000-point contour (a sphere of radius 160 px), best of 3, against the half-maximum
@@ -138,6 +138,7 @@ def cylinders(out, quick):
 
 
 def diligent(out, quick):
+    from scipy.ndimage import binary_erosion
     from scipy.spatial import cKDTree
 
     root = data_dir() / "diligent_normals"
@@ -151,13 +152,13 @@ def diligent(out, quick):
             img0 = ds.render(scene, Wolff(), L).images[0]
             for noise in (0.0, 0.005):
                 img = _noisy(img0, noise, 3)
-                coarse = img > 0.2 * np.percentile(img0[m], 99)
+                coarse = binary_erosion(m, iterations=2)  # a segmentation 2 px inside
                 res = refine_occluding_contour(img, coarse, model=Wolff(), light=L)
                 dist = tree.query(res.points)[0] if len(res.points) else np.array([np.nan])
                 cdist = tree.query(_iso_points(coarse.astype(float), 0.5))[0]
                 row = dict(scene=f"diligent/{obj}", light=lname, noise=noise,
                            refined_px=float(np.median(dist)),
-                           threshold_px=float(np.median(cdist)), points=len(res.points),
+                           start_px=float(np.median(cdist)), points=len(res.points),
                            profiles=res.profiles, time_s=res.time)
                 out.append(row)
                 print(" | ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
@@ -243,7 +244,7 @@ def main(argv=None) -> int:
     print()
     _table(out["cylinders"], ["scene", "light", "condition", "refined_px", "radius_px", "points"])
     print()
-    _table(out["diligent"], ["scene", "light", "noise", "refined_px", "threshold_px", "points"])
+    _table(out["diligent"], ["scene", "light", "noise", "refined_px", "start_px", "points"])
     print()
     _table(out["ball"], ["scene", "light", "model", "median_abs_px", "median_signed_px",
                          "mask_circle_radius_px", "fitted_radius_px", "points"])

@@ -323,34 +323,34 @@ def _hermite(x, T: _Rows):
 
 def _pixel_model(rows, s, theta, w1, w2, tau, wq, *, jac=True):
     """Pixel values (K, P) of the profiles at pixel coordinates ``s`` along the normal, and
-    the Jacobian (K, P, 4) in (s0, log R, a, b)."""
-    s0, logR, a, b = (theta[:, i][:, None, None, None] for i in range(4))
+    the Jacobian (K, P, 4) in (s0, log R, a, b) (None when ``jac`` is False).
+
+    With ``sigma = s + tau - s0`` (``tau`` the PSF's shifts) the second antiderivative of the
+    profile is ``a R^2 F2(-sigma / R)`` inside (sigma < 0) and ``b sigma^2 / 2`` outside; the
+    pixel's trapezoid takes its second difference at the four corners ``+-h1, +-h2``."""
+    s0, logR = theta[:, 0, None, None, None], theta[:, 1, None, None, None]
+    a, b = theta[:, 2, None], theta[:, 3, None]
     R = np.exp(logR)
-    h1 = (w1 + w2)[:, None, None, None] / 2
-    h2 = np.abs(w1 - w2)[:, None, None, None] / 2
-    corners = np.concatenate([h1, h2, -h2, -h1], axis=3)  # (K, 1, 1, 4)
-    sgn = np.array([1.0, -1.0, -1.0, 1.0])
+    h1 = (w1 + w2) / 2
+    h2 = np.abs(w1 - w2) / 2
+    corners = np.stack([h1, h2, -h2, -h1], -1)[:, None, None, :]  # (K, 1, 1, 4)
+    # quadrature weights of the PSF times the second difference's signs, over the norm
+    wts = (wq[:, :, None] * np.array([1.0, -1.0, -1.0, 1.0])) / (w1 * w2)[:, None, None]
     sig = s[:, :, None, None] + tau[:, None, :, None] - s0 + corners  # (K, P, Q, 4)
-    inside = sig < 0
-    x = np.where(inside, -sig / R, 0.0)
+    x = np.maximum(-sig / R, 0.0)  # 0 outside, where F1 = F2 = 0
     F1, F2 = _hermite(x, rows)
-    A2 = np.where(inside, R * R * F2, 0.0)
-    B2 = np.where(inside, 0.0, 0.5 * sig * sig)
-    norm = (w1 * w2)[:, None, None]
-    wq4 = wq[:, None, :, None] * sgn
-    pa = np.sum(A2 * wq4, axis=(2, 3)) / norm[..., 0]
-    pb = np.sum(B2 * wq4, axis=(2, 3)) / norm[..., 0]
-    a2, b2 = a[..., 0, 0], b[..., 0, 0]
-    val = a2 * pa + b2 * pb
+    out = np.maximum(sig, 0.0)
+    parts = [R * R * F2, 0.5 * out * out]
+    if jac:
+        parts += [-R * F1, out, R * (2 * F2 - x * F1)]
+    P = np.einsum("kpqcn,kqc->kpn", np.stack(parts, -1), wts)
+    pa, pb = P[..., 0], P[..., 1]
+    val = a * pa + b * pb
     if not jac:
         return val, None
-    A1 = np.where(inside, -R * F1, 0.0)
-    B1 = np.where(inside, 0.0, sig)
-    A2R = np.where(inside, R * (2 * F2 - x * F1), 0.0)
-    d_s0 = -(a2 * np.sum(A1 * wq4, axis=(2, 3)) + b2 * np.sum(B1 * wq4, axis=(2, 3)))
-    d_lr = a2 * np.sum(A2R * wq4, axis=(2, 3)) * R[..., 0, 0]
-    J = np.stack([d_s0 / norm[..., 0], d_lr / norm[..., 0], pa, pb], axis=-1)
-    return val, J
+    d_s0 = -(a * P[..., 2] + b * P[..., 3])
+    d_lr = a * P[..., 4] * R[:, 0, 0]
+    return val, np.stack([d_s0, d_lr, pa, pb], axis=-1)
 
 
 # ----------------------------------------------------------------------------- profiles
