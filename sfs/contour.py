@@ -136,17 +136,26 @@ def _psf_nodes(psf, u):
     if psf is None:
         return np.zeros((K, 1)), np.ones((K, 1))
     if isinstance(psf, float):
-        # a uniform rule (the pixel-filtered profile has kinks, where Gauss-Hermite nodes
-        # are poor): nodes 0.2 px apart at most, out to 4 sigma
-        n = int(math.ceil(4 * psf / min(0.2, psf / 3)))
-        z = np.linspace(-4 * psf, 4 * psf, 2 * n + 1)
+        # a uniform rule sigma / 2 apart out to 3.5 sigma: the pixel-filtered profile has
+        # kinks, where Gauss-Hermite nodes are poor (15 nodes whatever sigma)
+        z = np.linspace(-3.5 * psf, 3.5 * psf, 15)
         w = np.exp(-0.5 * (z / psf) ** 2)
         return np.broadcast_to(z, (K, z.size)), np.broadcast_to(w / w.sum(), (K, z.size))
     iy, ix = np.nonzero(psf > 0)
     dy, dx = iy - psf.shape[0] // 2, ix - psf.shape[1] // 2
-    # the image is blurred by the kernel: value(p) = sum_k psf[k] * sharp(p - offset_k)
-    tau = -(u[:, :1] * dx[None] + u[:, 1:] * dy[None])
-    return tau, np.broadcast_to(psf[iy, ix], tau.shape)
+    # the image is blurred by the kernel: value(p) = sum_k psf[k] * sharp(p - offset_k); the
+    # taps projected onto each normal, binned 0.25 px apart (the kernel's profile along u)
+    proj = -(u[:, :1] * dx[None] + u[:, 1:] * dy[None])
+    lo = np.floor(proj.min() / 0.25)
+    bins = np.round(proj / 0.25 - lo).astype(int)
+    nb = int(bins.max()) + 1
+    wsum = np.zeros((K, nb))
+    np.add.at(wsum, (np.repeat(np.arange(K), bins.shape[1]), bins.ravel()),
+              np.broadcast_to(psf[iy, ix], proj.shape).ravel())
+    keep = wsum.max(0) > 1e-3 * wsum.max()  # the far tails weigh nothing
+    centres = (np.arange(nb) + lo) * 0.25
+    w = wsum[:, keep]
+    return np.broadcast_to(centres[keep], w.shape), w / w.sum(1, keepdims=True)
 
 
 def _as_curves(mask_or_curves, shape):
@@ -297,7 +306,7 @@ class _Rows:
         return _Rows(self.coef, self.ends, self.f, self.idx[sel])
 
 
-def _hermite(x, T: _Rows):
+def _hermite(x, T: _Rows, need_f1=True):
     """F1(x), F2(x) per profile (x (K, ...) >= 0): F2 by cubic Hermite on the t = sqrt(x)
     nodes, F1 its derivative; beyond x = 1, where the local model's hemisphere ends, f is
     held constant."""
@@ -312,7 +321,7 @@ def _hermite(x, T: _Rows):
     c = T.coef.reshape(-1, 4)[jx + (T.idx * (_NT - 1))[:, None]]  # (K, M, 4)
     c0, c1, c2, c3 = c[..., 0], c[..., 1], c[..., 2], c[..., 3]
     G2 = ((c3 * s + c2) * s + c1) * s + c0
-    G1 = ((3 * c3 * s + 2 * c2) * s + c1) / hx
+    G1 = ((3 * c3 * s + 2 * c2) * s + c1) / hx if need_f1 else np.zeros_like(G2)
     ex = xf - xc
     if np.any(ex > 0):
         fl, F1l, F2l = (e[:, None] for e in T.ends[T.idx].T)
@@ -321,9 +330,10 @@ def _hermite(x, T: _Rows):
     return G1.reshape(shp), G2.reshape(shp)
 
 
-def _pixel_model(rows, s, theta, w1, w2, tau, wq, *, jac=True):
+def _pixel_model(rows, s, theta, w1, w2, tau, wq, *, jac=True, basis=False):
     """Pixel values (K, P) of the profiles at pixel coordinates ``s`` along the normal, and
-    the Jacobian (K, P, 4) in (s0, log R, a, b) (None when ``jac`` is False).
+    the Jacobian (K, P, 4) in (s0, log R, a, b) (None when ``jac`` is False); ``basis``:
+    only the responses to a unit ``a`` and a unit ``b``, (K, P) each.
 
     With ``sigma = s + tau - s0`` (``tau`` the PSF's shifts) the second antiderivative of the
     profile is ``a R^2 F2(-sigma / R)`` inside (sigma < 0) and ``b sigma^2 / 2`` outside; the
@@ -338,13 +348,15 @@ def _pixel_model(rows, s, theta, w1, w2, tau, wq, *, jac=True):
     wts = (wq[:, :, None] * np.array([1.0, -1.0, -1.0, 1.0])) / (w1 * w2)[:, None, None]
     sig = s[:, :, None, None] + tau[:, None, :, None] - s0 + corners  # (K, P, Q, 4)
     x = np.maximum(-sig / R, 0.0)  # 0 outside, where F1 = F2 = 0
-    F1, F2 = _hermite(x, rows)
+    F1, F2 = _hermite(x, rows, need_f1=jac and not basis)
     out = np.maximum(sig, 0.0)
     parts = [R * R * F2, 0.5 * out * out]
     if jac:
         parts += [-R * F1, out, R * (2 * F2 - x * F1)]
     P = np.einsum("kpqcn,kqc->kpn", np.stack(parts, -1), wts)
     pa, pb = P[..., 0], P[..., 1]
+    if basis:
+        return pa, pb
     val = a * pa + b * pb
     if not jac:
         return val, None
@@ -427,8 +439,7 @@ def _init_theta(s, vals, valid, rows, R0, w1, w2, tau, wq, length):
                        np.full(K, 20.0 * length))]
     for ds, Ri in grid:
         th = np.stack([s_init + ds, np.log(Ri), np.ones(K), np.zeros(K)], -1)
-        _, J = _pixel_model(rows, s, th, w1, w2, tau, wq)
-        A, B = J[..., 2], J[..., 3]
+        A, B = _pixel_model(rows, s, th, w1, w2, tau, wq, basis=True)
         ab, cost = _lsq2(A, B, vals, valid)
         th[:, 2:] = ab
         if best is None:

@@ -185,20 +185,22 @@ def test_cylinder_radius_and_position():
 
 def test_blur_with_psf():
     """A Gaussian-blurred image: modelling the PSF keeps the contour; ignoring it does not."""
-    img = ds.render(ds.sphere((H, H), R), Wolff(), FRONTAL).images[0]
-    blurred = gaussian_filter(img, 1.5)
-    m = _disc(R - 3)
-    with_psf = refine_occluding_contour(blurred, m, model=Wolff(), light=FRONTAL, psf=1.5)
+    n, r = 100, 40.0
+    c = ((n - 1) / 2,) * 2
+    img = ds.render(ds.sphere((n, n), r), Wolff(), FRONTAL).images[0]
+    blurred = gaussian_filter(img, 1.2)
+    m = _disc(r - 3, (n, n), c)
+    with_psf = refine_occluding_contour(blurred, m, model=Wolff(), light=FRONTAL, psf=1.2)
     without = refine_occluding_contour(blurred, m, model=Wolff(), light=FRONTAL)
-    e_with = np.median(np.abs(_circle_distance(with_psf.points)))
-    e_without = np.median(np.abs(_circle_distance(without.points)))
-    assert e_with <= 0.1
-    assert e_without > 2 * e_with
+    e_with = np.median(np.abs(_circle_distance(with_psf.points, r, c)))
+    e_without = np.median(np.abs(_circle_distance(without.points, r, c)))
+    assert e_with <= 0.05
+    assert e_without > 3 * e_with
     # a kernel array is the same PSF
-    k = np.exp(-0.5 * (np.arange(-5, 6) / 1.5) ** 2)
-    kernel = np.outer(k, k)
-    res = refine_occluding_contour(blurred, m, model=Wolff(), light=FRONTAL, psf=kernel)
-    assert np.median(np.abs(_circle_distance(res.points))) <= 0.1
+    k = np.exp(-0.5 * (np.arange(-4, 5) / 1.2) ** 2)
+    res = refine_occluding_contour(blurred, m, model=Wolff(), light=FRONTAL,
+                                   psf=np.outer(k, k))
+    assert np.median(np.abs(_circle_distance(res.points, r, c))) <= 0.05
 
 
 def test_background_clutter_and_outliers():
