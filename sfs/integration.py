@@ -19,7 +19,8 @@ Methods (``INTEGRATION_METHODS``):
   rectangle by one DCT-II pair.
 * ``"poisson"``: least squares on an arbitrary mask: one equation per pair of neighbouring
   pixels inside the mask (the mean of their two gradients against their depth difference),
-  solved by conjugate gradients preconditioned with algebraic multigrid (pyamg).
+  solved by conjugate gradients preconditioned with smoothed-aggregation multigrid
+  (:mod:`sfs._linalg`, built from pyamg's kernels).
 * ``"bilateral"``: discontinuity-preserving integration (Cao et al., "Bilateral normal
   integration", ECCV 2022): one-sided differences in the four directions, weighted by
   ``sigmoid(k ((D^- z)^2 - (D^+ z)^2))`` and re-estimated by iteratively reweighted least squares;
@@ -233,37 +234,20 @@ def _components(grid: _Grid):
     return connected_components(adj, directed=False)
 
 
-def _solve_spd(A: sp.csr_matrix, b: np.ndarray, x0, *, tol: float, pinned: np.ndarray,
-               ml=None):
+def _solve_spd(A: sp.csr_matrix, b: np.ndarray, x0, *, tol: float, pinned: np.ndarray):
     """Solve A x = b with the unknowns ``pinned`` held at 0 (one per component: the system
-    is then positive definite), by AMG-preconditioned CG. Returns (x, iterations, ml)."""
-    import pyamg
-    from scipy.sparse.linalg import cg
-
+    is then positive definite), by CG preconditioned with smoothed-aggregation multigrid
+    (:mod:`sfs._linalg`: CSR throughout and no threaded BLAS, whose waiting threads made this
+    solve 8x slower on a busy machine, measured). Returns (x, iterations, info)."""
     keep = np.ones(A.shape[0], bool)
     keep[pinned] = False
     Ar = A[keep][:, keep].tocsr()
-    br = b[keep]
-    if ml is None:
-        # 'local' weighting bounds the prolongation smoother's spectral radius by Gershgorin
-        # instead of a randomised estimate: cheaper, and the result is deterministic.
-        # One forward Gauss-Seidel sweep before and one backward after: a symmetric
-        # preconditioner at half the cost of the default symmetric sweeps (measured 26% faster).
-        ml = pyamg.smoothed_aggregation_solver(
-            Ar, symmetry="symmetric", max_coarse=500, smooth=("jacobi", {"weighting": "local"}),
-            presmoother=("gauss_seidel", {"sweep": "forward"}),
-            postsmoother=("gauss_seidel", {"sweep": "backward"}))
-    its = [0]
-
-    def count(_):
-        its[0] += 1
-
+    Ar.sort_indices()
     x0r = None if x0 is None else x0[keep]
-    xr, info = cg(Ar, br, x0=x0r, rtol=tol, atol=0.0, maxiter=2000,
-                  M=ml.aspreconditioner(cycle="V"), callback=count)
+    xr, its, info = _pcg(Ar, b[keep], x0r, _SmoothedAggregation(Ar), rtol=tol, maxiter=2000)
     x = np.zeros(A.shape[0])
     x[keep] = xr
-    return x, its[0], ml, info
+    return x, its, info
 
 
 def _poisson(grid: _Grid, gu, gv, c, prior, tol):
@@ -286,7 +270,7 @@ def _poisson(grid: _Grid, gu, gv, c, prior, tol):
         pinned = np.array([np.flatnonzero(labels == c)[0] for c in range(ncomp)])
     else:
         A, bvec = _add_prior(A, bvec, prior, grid)
-    z, its, _, info = _solve_spd(A, bvec, None, tol=tol, pinned=pinned)
+    z, its, info = _solve_spd(A, bvec, None, tol=tol, pinned=pinned)
     res = float(np.sqrt(np.mean(wvec * (D @ z - t) ** 2))) if t.size else 0.0
     return z, its, res, ncomp, labels, info == 0
 
