@@ -13,8 +13,9 @@
   boundary (no sub-pixel truth), so the distance reported is to that staircase.
 * The real DiLiGenT ball photographed under its most lateral light: distance of the refined
   points to the circle fitted to DiLiGenT's mask, and the fitted radius against the circle's.
-* Speed: a 1000-point contour (a sphere of radius 160 px), best of 3, against the half-maximum
-  iso-contour and Canny on the same image in the same run.
+* Speed: a 1000-point contour (a sphere of radius 160 px) from two starts (one pass, and a
+  second pass for a start 7 px off), best of 3, against the half-maximum iso-contour and
+  Canny on the same image in the same run.
 
 Prints tables and writes ``benchmarks/results/contour.json``.
 
@@ -195,7 +196,9 @@ def ball(out):
 def speed(out):
     H, R = 400, 160.0
     img = ds.render(ds.sphere((H, H), R), Wolff(), FRONTAL).images[0]
-    coarse = img > 0.2 * img.max()
+    yy, xx = np.mgrid[:H, :H]
+    starts = {"segmentation 2 px inside": np.hypot(xx - (H - 1) / 2, yy - (H - 1) / 2) < R - 2,
+              "threshold 20% (7 px inside)": img > 0.2 * img.max()}
 
     def best(f, n=3):
         ts = []
@@ -205,16 +208,17 @@ def speed(out):
             ts.append(time.perf_counter() - t)
         return min(ts), r
 
-    t_ref, res = best(lambda: refine_occluding_contour(img, coarse, model=Wolff(),
-                                                       light=FRONTAL))
     t_iso, _ = best(lambda: _iso_points(img, 0.5 * img.max()))
     t_canny, _ = best(lambda: _canny_points(img))
-    row = dict(points=res.profiles, refine_s=t_ref, iso_contour_s=t_iso, canny_s=t_canny,
-               ratio_to_iso=t_ref / t_iso, ratio_to_canny=t_ref / t_canny,
-               passes=[h["profiles"] for h in res.history])
-    out.append(row)
-    print(" | ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
-                     for k, v in row.items()), file=sys.stderr)
+    for start, coarse in starts.items():
+        t_ref, res = best(lambda c=coarse: refine_occluding_contour(img, c, model=Wolff(),
+                                                                    light=FRONTAL))
+        row = dict(start=start, points=res.profiles, refine_s=t_ref, iso_contour_s=t_iso,
+                   canny_s=t_canny, ratio_to_iso=t_ref / t_iso, ratio_to_canny=t_ref / t_canny,
+                   refits=[h["profiles"] for h in res.history])
+        out.append(row)
+        print(" | ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                         for k, v in row.items()), file=sys.stderr)
 
 
 def _table(rows, cols):
@@ -249,8 +253,8 @@ def main(argv=None) -> int:
     _table(out["ball"], ["scene", "light", "model", "median_abs_px", "median_signed_px",
                          "mask_circle_radius_px", "fitted_radius_px", "points"])
     print()
-    _table(out["speed"], ["points", "refine_s", "iso_contour_s", "canny_s", "ratio_to_iso",
-                          "ratio_to_canny"])
+    _table(out["speed"], ["start", "points", "refits", "refine_s", "iso_contour_s", "canny_s",
+                          "ratio_to_iso", "ratio_to_canny"])
     print(f"\nwrote {path}", file=sys.stderr)
     return 0
 

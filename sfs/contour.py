@@ -350,18 +350,17 @@ def _pixel_model(rows, s, theta, w1, w2, tau, wq, *, jac=True, basis=False):
     x = np.maximum(-sig / R, 0.0)  # 0 outside, where F1 = F2 = 0
     F1, F2 = _hermite(x, rows, need_f1=jac and not basis)
     out = np.maximum(sig, 0.0)
-    parts = [R * R * F2, 0.5 * out * out]
-    if jac:
-        parts += [-R * F1, out, R * (2 * F2 - x * F1)]
-    P = np.einsum("kpqcn,kqc->kpn", np.stack(parts, -1), wts)
-    pa, pb = P[..., 0], P[..., 1]
+    def fold(part):  # the PSF's quadrature and the second difference over the corners
+        return np.einsum("kpqc,kqc->kp", part, wts)
+
+    pa, pb = fold(R * R * F2), fold(0.5 * out * out)
     if basis:
         return pa, pb
     val = a * pa + b * pb
     if not jac:
         return val, None
-    d_s0 = -(a * P[..., 2] + b * P[..., 3])
-    d_lr = a * P[..., 4] * R[:, 0, 0]
+    d_s0 = -(a * fold(-R * F1) + b * fold(out))
+    d_lr = a * fold(R * (2 * F2 - x * F1)) * R[:, 0, 0]
     return val, np.stack([d_s0, d_lr, pa, pb], axis=-1)
 
 
@@ -430,13 +429,11 @@ def _init_theta(s, vals, valid, rows, R0, w1, w2, tau, wq, length):
     s_init = np.max(np.where(above, s, -np.inf), axis=1)
     s_init = np.where(np.isfinite(s_init), s_init + 0.5, 0.0)
     best = None
-    # R from the contour's curvature (a sphere's), or from a short grid (a cylinder's
-    # contour is straight)
+    # R from the contour's curvature (a sphere's), or 3 strip lengths (a cylinder's contour is
+    # straight)
     # and the offset from a pixel either side: the crossing moves with R (a small grid of
     # variable projections, since the fit's valley in (offset, R) is long and curved)
-    grid = [(ds, Ri) for ds in (0.0, -1.0, 1.0)
-            for Ri in (R0, np.full(K, 2.0 * length), np.full(K, 6.0 * length),
-                       np.full(K, 20.0 * length))]
+    grid = [(ds, Ri) for ds in (0.0, -1.0, 1.0) for Ri in (R0, np.full(K, 3.0 * length))]
     for ds, Ri in grid:
         th = np.stack([s_init + ds, np.log(Ri), np.ones(K), np.zeros(K)], -1)
         A, B = _pixel_model(rows, s, th, w1, w2, tau, wq, basis=True)
