@@ -36,7 +36,7 @@ def _versions() -> dict[str, Any]:
 
     out: dict[str, Any] = {"sfs": reflectance.__version__, "python": platform.python_version()}
     for dist in ("numpy", "scipy", "torch", "kornia", "opencv-contrib-python-headless",
-                 "scikit-image", "numexpr"):
+                 "scikit-image", "numexpr", "pyamg", "matplotlib", "dask", "distributed"):
         try:
             out[dist] = md.version(dist)
         except md.PackageNotFoundError:
@@ -402,6 +402,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_s.add_argument("--out", default=None, metavar="FILE", help="depth, normals, mask to .npz")
     p_s.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p_s.set_defaults(func=_cmd_sfs)
+
+    from .bench.command import add_parser as add_bench_parser  # the suites live in sfs.bench
+
+    add_bench_parser(sub)
     return parser
 
 
@@ -423,6 +427,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, OSError) as exc:
         print(f"sfs {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except Exception as exc:  # noqa: BLE001 - anything else is the computation failing
+        print(f"sfs {args.command}: solver failure: {type(exc).__name__}: {exc}",
+              file=sys.stderr)
+        return EXIT_SOLVER_FAILURE
 
 
 if __name__ == "__main__":  # pragma: no cover

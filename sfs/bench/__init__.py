@@ -1,0 +1,164 @@
+"""``sfs bench``: the seed's figures and the scenes x models x methods suites.
+
+The suites belong to the command-line layer: they join ``datasets_synth`` (the renderer) and the
+solvers of ``sfs``, which never import the renderer themselves.
+
+A suite is a module exposing ``SUITE`` (a :class:`Suite`) and one entry in :data:`SUITES`; adding
+one is a module with its case functions plus that entry. Suites in :data:`PLANNED` are named by
+the command line but not available yet.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .runner import EXECUTORS, Case, ExecutorUnavailable, case_rng, run_cases
+
+__all__ = ["Suite", "SUITES", "PLANNED", "PRESETS", "available_suites", "get_suite",
+           "run_suite", "format_table", "Case", "case_rng", "run_cases", "EXECUTORS",
+           "ExecutorUnavailable"]
+
+#: Sizes of a suite: ``full`` (the README's tables), ``quick`` (about a minute), ``tiny`` (seconds,
+#: for the tests).
+PRESETS = ("full", "quick", "tiny")
+
+
+@dataclass(frozen=True)
+class Suite:
+    """A named list of cases, how to print them, and what to draw from them.
+
+    cases(preset, data) -> list of Case; ``data`` is the real-data folder or None (cases that need
+    it are left out, and said so in ``skipped``).
+    columns: (header, key, format) for the table; ``key`` is ``"name"`` (the case's name) or is
+    looked up in the case's parameters, then its results.
+    figures(records, out_dir) -> list of written paths (optional; the paper suite's PNGs).
+    rows(records) -> the records the table shows (optional; default the cases themselves).
+    """
+
+    name: str
+    description: str
+    cases: Callable[[str, Path | None], list[Case]]
+    columns: tuple[tuple[str, str, str], ...]
+    figures: Callable[[list[dict[str, Any]], Path], list[str]] | None = None
+    needs_arrays: bool = False
+    rows: Callable[[list[dict[str, Any]]], list[dict[str, Any]]] | None = None
+    skipped: Callable[[str, Path | None], list[str]] = field(default=lambda preset, data: [])
+
+
+#: name -> module holding ``SUITE`` (imported when the suite runs).
+SUITES: dict[str, str] = {
+    "paper": "sfs.bench.paper",
+    "ps": "sfs.bench.ps",
+    "integration": "sfs.bench.integration",
+    "sfs": "sfs.bench.sfs_suite",
+}
+#: Suites the command line names that are not available yet.
+PLANNED: dict[str, str] = {
+    "contour": "the contour suite is not available yet (it arrives with "
+               "sfs.refine_occluding_contour)",
+}
+
+
+def available_suites() -> tuple[str, ...]:
+    return tuple(SUITES)
+
+
+def get_suite(name: str) -> Suite:
+    if name in PLANNED:
+        raise ValueError(PLANNED[name])
+    if name not in SUITES:
+        raise ValueError(f"unknown suite {name!r}; available: {', '.join(SUITES)}, all")
+    return importlib.import_module(SUITES[name]).SUITE
+
+
+def _value(record: dict[str, Any], key: str) -> Any:
+    if key == "name":
+        return record["name"]
+    if key in record["params"]:
+        return record["params"][key]
+    return record["result"].get(key)
+
+
+def format_table(suite: Suite, records: list[dict[str, Any]]) -> str:
+    """The suite's cases as a Markdown table."""
+    head = "| " + " | ".join(h for h, _, _ in suite.columns) + " |"
+    lines = [head, "|" + "---|" * len(suite.columns)]
+    for rec in suite.rows(records) if suite.rows is not None else records:
+        cells = []
+        for _, key, fmt in suite.columns:
+            v = _value(rec, key)
+            if "error" in rec["result"] and v is None:
+                cells.append("error")
+            elif v is None:
+                cells.append("-")
+            elif isinstance(v, bool) or not isinstance(v, (int, float)):
+                cells.append(str(v))
+            else:
+                cells.append(format(v, fmt))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _write_case_images(suite: str, records: list[dict[str, Any]], arrays: list[dict],
+                       out_dir: Path) -> list[str]:
+    from . import _plot
+
+    written = []
+    for rec, arrs in zip(records, arrays, strict=True):
+        for key, arr in arrs.items():
+            path = out_dir / suite / f"{_slug(rec['name'])}_{key}.png"
+            written.append(str(_plot.save_array(arr, path, title=f"{rec['name']}: {key}")))
+    return written
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
+def run_suite(name: str, *, preset: str = "full", seed: int = 0, workers: int = 1,
+              executor: str = "local", scheduler: str | None = None, out_dir: Path | None = None,
+              images: bool = False, data: Path | None = None,
+              progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run one suite; returns its JSON payload (figures and images written under ``out_dir``)."""
+    from ._meta import metadata
+
+    if preset not in PRESETS:
+        raise ValueError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
+    suite = get_suite(name)
+    cases = suite.cases(preset, data)
+    t0 = time.perf_counter()
+
+    def report(i, n, case, res):
+        if progress is not None:
+            what = f"error: {res['error']}" if "error" in res else f"{res['case_time_s']:.1f} s"
+            progress(f"[{name} {i}/{n}] {case.name}: {what}")
+
+    results = run_cases(cases, seed=seed, workers=workers, executor=executor,
+                        scheduler=scheduler, arrays=images or suite.needs_arrays,
+                        progress=report)
+    arrays = [r.pop("_arrays", {}) for r in results]
+    records = [{"name": c.name, "params": c.params, "result": r}
+               for c, r in zip(cases, results, strict=True)]
+    payload: dict[str, Any] = {
+        "suite": name, "description": suite.description, "metadata": metadata(seed),
+        "parameters": {"preset": preset, "seed": seed, "workers": workers, "executor": executor,
+                       "scheduler": scheduler, "images": images,
+                       "data": None if data is None else str(data)},
+        "skipped": suite.skipped(preset, data), "cases": records,
+        "errors": sum("error" in r for r in results),
+        "time_s": time.perf_counter() - t0,
+    }
+    if out_dir is not None:
+        files = []
+        if suite.figures is not None:
+            files += suite.figures([{**rec, "arrays": a} for rec, a in
+                                    zip(records, arrays, strict=True)], out_dir / name)
+        if images and suite.figures is None:
+            files += _write_case_images(name, records, arrays, out_dir)
+        payload["files"] = files
+    return payload
