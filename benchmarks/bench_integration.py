@@ -8,7 +8,9 @@
 * ``"dct"`` on 1024 x 1024 against one scipy.fft dctn + idctn pair, same run (goal <= 3x).
 * Time against pixel count from 128^2 to 2048^2 per method (a sphere cap, exact normals).
 
-Prints tables and writes ``benchmarks/results/integration.json``.
+The accuracy cases (vase, DiLiGenT) are those of ``sfs bench --suite integration``
+(``sfs/bench/integration.py``); this script adds speed and scaling. Prints tables and writes
+``benchmarks/results/integration.json``.
 
     python benchmarks/bench_integration.py [--max-size 2048] [--out FILE] [--only diligent]
 
@@ -27,26 +29,16 @@ import numpy as np
 from scipy.fft import dctn, idctn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _meta import best_of, data_dir, metadata, write_json  # noqa: E402
+from _meta import best_of, data_dir, metadata, run_rows, write_json  # noqa: E402
 
 import datasets_synth as ds  # noqa: E402
 from sfs import integrate  # noqa: E402
+from sfs.bench.integration import DILIGENT, real_cases  # noqa: E402
 
-DILIGENT = ("bear", "buddha", "cat", "cow", "goblet", "harvest", "pot1", "pot2", "reading")
 
-
-def _diligent(data, out):
+def _diligent(out):
     """MADE and time per DiLiGenT object, both methods, into out["diligent"]."""
-    for obj in DILIGENT:
-        d = np.load(data / "diligent_normals" / f"{obj}.npz")
-        nn, mm, K, gt = d["normal"].astype(float), d["mask"] > 0, d["K"], d["depth_gt"]
-        for method in ("poisson", "bilateral"):
-            r = integrate(nn, mm, method=method, K=K)
-            s = np.median(gt[mm] / r.depth[mm])
-            made = float(np.mean(np.abs(s * r.depth[mm] - gt[mm])))
-            out["diligent"].append({"object": obj, "method": method, "made_mm": made,
-                                    "time_s": r.time, "iterations": r.iterations})
-            print(f"{obj:<8} {method:<10} MADE {made:.3f} mm  {r.time:.2f} s", file=sys.stderr)
+    out["diligent"] += run_rows(real_cases(vase=False))
 
 
 def _print_diligent(out):
@@ -71,31 +63,19 @@ def main(argv=None) -> int:
     ap.add_argument("--only", choices=("diligent",), default=None,
                     help="run one part of the benchmark")
     args = ap.parse_args(argv)
-    data = data_dir()
+    data_dir()  # exits when the real data is absent
     out: dict = {"metadata": metadata(), "vase": [], "diligent": [], "dct_speed": {},
                  "scaling": []}
 
     if args.only == "diligent":
-        _diligent(data, out)
+        _diligent(out)
         _print_diligent(out)
         if args.out:
             print(f"wrote {write_json('integration', out, args.out)}", file=sys.stderr)
         return 0
 
-    d = np.load(data / "queau_integration_vase" / "vase.npz")
-    p, q, u, m = (d["p"].astype(float), d["q"].astype(float), d["u"].astype(float),
-                  d["mask"] > 0)
-    n = np.stack([-q, p, np.ones_like(p)], -1)  # PROVENANCE: n ~ (-q, p, 1)
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    for method in ("poisson", "bilateral"):
-        r = integrate(n, m, method=method)
-        e = r.depth[m] - u[m]
-        rmse = float(np.sqrt(np.mean((e - e.mean()) ** 2)))
-        out["vase"].append({"method": method, "rmse": rmse, "time_s": r.time,
-                            "iterations": r.iterations})
-        print(f"vase {method:<10} RMSE {rmse:.4f}  {r.time:.2f} s", file=sys.stderr)
-
-    _diligent(data, out)
+    out["vase"] = run_rows(real_cases(vase=True, objects=()))
+    _diligent(out)
 
     z = np.random.default_rng(0).random((1024, 1024))
     bare = best_of(lambda: idctn(dctn(z, type=2, norm="ortho"), type=2, norm="ortho"), 3)

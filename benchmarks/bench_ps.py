@@ -7,7 +7,9 @@
   and Oren-Nayar (sigma = 0.3) under the ball's 96 lights, clean and with 1% noise; methods
   lstsq, robust, l1 and the model-based solver with the true model.
 
-Prints a table and writes ``benchmarks/results/ps.json``. Needs ../shared/data (or $SFS_DATA).
+The accuracy cases are those of ``sfs bench --suite ps`` (``sfs/bench/ps.py``); this script
+adds the speed check. Prints a table and writes ``benchmarks/results/ps.json``. Needs
+../shared/data (or $SFS_DATA).
 
     python benchmarks/bench_ps.py [--objects ball,cat,...] [--stride 1] [--no-noise] [--out FILE]
 """
@@ -16,20 +18,15 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _meta import best_of, data_dir, metadata, write_json  # noqa: E402
+from _meta import best_of, data_dir, metadata, run_rows, write_json  # noqa: E402
 
-import datasets_synth as ds  # noqa: E402
-from reflectance import Lambert, OrenNayar, Wolff  # noqa: E402
-from sfs import error_summary, photometric_stereo, read_diligent  # noqa: E402
-
-OBJECTS = ("ball", "bear", "buddha", "cat", "cow", "goblet", "harvest", "pot1", "pot2", "reading")
-
+from sfs import photometric_stereo, read_diligent  # noqa: E402
+from sfs.bench.ps import real_cases  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -58,41 +55,15 @@ def main(argv=None) -> int:
     print(f"speed: lstsq {1e3 * t:.1f} ms, bare GEMM {1e3 * bare:.1f} ms, ratio {t / bare:.2f}"
           " (goal <= 1.5)", file=sys.stderr)
 
-    # ---- the real ball
-    for method in ("lstsq", "robust", "l1"):
-        t0 = time.perf_counter()
-        r = photometric_stereo(ball.images, L, ball.mask, method=method)
-        dt = time.perf_counter() - t0
-        s = error_summary(r.normals, ball.normals, ball.mask)
-        out["real_ball"].append({"method": method, "time_s": dt, **s})
-        print(f"ball (real) {method:<7} mean {s['mean_angular_error_deg']:.3f}  median "
-              f"{s['median_angular_error_deg']:.3f}  {dt:.2f} s", file=sys.stderr)
-
-    # ---- DiLiGenT shapes rendered with each model
-    models = {"lambert": Lambert(), "wolff": Wolff(n=1.5, p=0.95),
-              "oren-nayar": OrenNayar(sigma=0.3)}
-    for obj in args.objects.split(","):
-        d = np.load(data / "diligent_normals" / f"{obj}.npz")
-        st = args.stride
-        n = d["normal"][::st, ::st].astype(np.float64)
-        m = d["mask"][::st, ::st] > 0
-        scene = ds.from_normals(n, m)
-        for mname, model in models.items():
-            for noise in (None,) if args.no_noise else (None, 0.01):
-                b = ds.render(scene, model, L, noise=noise, rng=0)
-                methods = ["lstsq", "robust", "l1"] + ([] if mname == "lambert" else ["model"])
-                for method in methods:
-                    t0 = time.perf_counter()
-                    r = photometric_stereo(b.images, L, m, model=model if method == "model"
-                                           else "lambert", method=method)
-                    dt = time.perf_counter() - t0
-                    s = error_summary(r.normals, n, m & r.valid)
-                    row = {"object": obj, "rendered_with": mname, "noise": noise or 0.0,
-                           "method": method, "pixels": int(m.sum()), "time_s": dt, **s}
-                    out["synthetic"].append(row)
-                    print(f"{obj:<8} {mname:<10} noise {noise or 0:<5} {method:<7} mean "
-                          f"{s['mean_angular_error_deg']:.3f}  median "
-                          f"{s['median_angular_error_deg']:.3f}  {dt:.1f} s", file=sys.stderr)
+    # ---- the real ball, and DiLiGenT shapes rendered with each model (the suite's cases)
+    cases = real_cases(args.objects.split(","), args.stride, (0.0,) if args.no_noise
+                       else (0.0, 0.01))
+    for row in run_rows(cases, seed=0):
+        if row["object"] == "ball":
+            out["real_ball"].append(row)
+        else:
+            row["rendered_with"] = row.pop("model")
+            out["synthetic"].append(row)
     print("\n| object | rendered with | noise | method | mean (deg) | median (deg) | time (s) |")
     print("|---|---|---|---|---|---|---|")
     for r in out["synthetic"]:

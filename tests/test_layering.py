@@ -1,5 +1,6 @@
 """The layers of DESIGN.md: reflectance imports nothing of ours; sfs solvers never import
-datasets_synth (only the CLI may, lazily inside its commands)."""
+datasets_synth (only the CLI may: ``sfs/cli.py`` lazily inside its commands, and the benchmark
+suites of ``sfs/bench/``, which belong to the command-line layer); no solver imports the suites."""
 
 from __future__ import annotations
 
@@ -55,8 +56,46 @@ def test_sfs_solvers_never_import_datasets_synth():
                 continue
             if f.name == "cli.py" and not at_module_level:
                 continue  # the CLI joins the layers, lazily inside its commands
+            if _in_bench(f):
+                continue  # the suites of `sfs bench` are part of the CLI layer
             bad.append((str(f.relative_to(ROOT)), ln))
     assert not bad, f"sfs solvers must not import datasets_synth: {bad}"
+
+
+def _in_bench(f: Path) -> bool:
+    return (ROOT / "sfs" / "bench") in f.parents
+
+
+def _imports_bench(path: Path) -> list[int]:
+    """Lines of ``path`` that import ``sfs.bench`` (absolutely or relatively)."""
+    lines = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            mod = node.module or ""
+            names = [mod if node.level == 0 else "sfs." + mod] if mod else \
+                [f"sfs.{a.name}" for a in node.names if node.level == 1]
+        else:
+            continue
+        if any(n == "sfs.bench" or n.startswith("sfs.bench.") for n in names):
+            lines.append(node.lineno)
+    return lines
+
+
+def test_only_the_cli_imports_the_bench_suites():
+    bad = [(str(f.relative_to(ROOT)), ln) for f in _files("sfs")
+           if not _in_bench(f) and f.name != "cli.py" for ln in _imports_bench(f)]
+    assert not bad, f"sfs solvers must not import sfs.bench (the CLI layer): {bad}"
+    for pkg in ("reflectance", "datasets_synth"):
+        assert not [f for f in _files(pkg) if _imports_bench(f)]
+
+
+def test_the_bench_check_itself(tmp_path):
+    f = tmp_path / "y.py"
+    f.write_text("from .bench.command import add_parser\nimport sfs.bench\nfrom . import io\n"
+                 "from . import bench\n")
+    assert _imports_bench(f) == [1, 2, 4]
 
 
 def test_the_check_itself_catches_a_violation(tmp_path):
