@@ -64,6 +64,21 @@ PLANNED: dict[str, str] = {
 }
 
 
+def real_data_note(what: str) -> Callable[[str, Path | None], list[str]]:
+    """A suite's ``skipped``: its full preset has real-data cases (``what``) when data is found."""
+
+    def skipped(preset: str, data: Path | None) -> list[str]:
+        return [f"real-data cases ({what}): no data found (set SFS_DATA)"] \
+            if preset == "full" and data is None else []
+
+    return skipped
+
+
+def _doc_title(doc: str) -> str:
+    """``"The ``ps`` suite: photometric stereo ..."`` -> ``"photometric stereo ..."``."""
+    return doc.splitlines()[0].split(": ", 1)[-1]
+
+
 def available_suites() -> tuple[str, ...]:
     return tuple(SUITES)
 

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from . import Suite
+from . import Suite, _doc_title, real_data_note
 from ._meta import find_data
 from .runner import Case
 
@@ -117,14 +117,8 @@ def _cases(preset: str, data: Path | None) -> list[Case]:
     return cases
 
 
-def _skipped(preset: str, data: Path | None) -> list[str]:
-    if preset == "full" and data is None:
-        return ["real-data cases (Quéau's vase, DiLiGenT): no data found (set SFS_DATA)"]
-    return []
-
-
 SUITE = Suite(
-    name="integration", description=__doc__.splitlines()[0].split(": ", 1)[1],
-    cases=_cases, skipped=_skipped,
+    name="integration", description=_doc_title(__doc__), cases=_cases,
+    skipped=real_data_note("Quéau's vase, DiLiGenT"),
     columns=(("case", "name", ""), ("RMSE (px)", "rmse", ".4f"), ("MADE (mm)", "made_mm", ".3f"),
              ("time (s)", "time_s", ".3f")))

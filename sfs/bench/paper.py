@@ -31,7 +31,7 @@ from reflectance.profiles import (
     lambert_validity_angle,
 )
 
-from . import Suite
+from . import Suite, _doc_title
 from .runner import Case
 
 SEED_MODEL = {"n": 1.7, "p": 0.95}
@@ -300,7 +300,7 @@ def figures(records: list[dict[str, Any]], out_dir: Path) -> list[str]:
     return written
 
 
-SUITE = Suite(name="paper", description=__doc__.splitlines()[0].split(": ", 1)[1], cases=_cases,
+SUITE = Suite(name="paper", description=_doc_title(__doc__), cases=_cases,
               columns=(("claim", "claim", ""), ("seed", "seed", ""), ("this library", "library",
                                                                        "")),
               figures=figures, needs_arrays=True, rows=summary)

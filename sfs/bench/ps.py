@@ -19,7 +19,7 @@ import numpy as np
 
 import reflectance
 
-from . import Suite
+from . import Suite, _doc_title, real_data_note
 from ._meta import find_data
 from .runner import Case
 
@@ -143,15 +143,9 @@ def _cases(preset: str, data: Path | None) -> list[Case]:
     return cases
 
 
-def _skipped(preset: str, data: Path | None) -> list[str]:
-    if preset == "full" and data is None:
-        return ["real-data cases (DiLiGenT): no data found (set SFS_DATA)"]
-    return []
-
-
 SUITE = Suite(
-    name="ps", description=__doc__.splitlines()[0].split(": ", 1)[1],
-    cases=_cases, skipped=_skipped,
+    name="ps", description=_doc_title(__doc__), cases=_cases,
+    skipped=real_data_note("DiLiGenT"),
     columns=(("case", "name", ""), ("pixels", "valid", "d"),
              ("mean (deg)", "mean_angular_error_deg", ".3f"),
              ("median (deg)", "median_angular_error_deg", ".3f"), ("time (s)", "time_s", ".2f")))

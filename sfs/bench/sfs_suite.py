@@ -22,7 +22,7 @@ import numpy as np
 
 from reflectance import get_model
 
-from . import Suite
+from . import Suite, _doc_title, real_data_note
 from ._meta import find_data
 from .runner import Case
 
@@ -215,15 +215,9 @@ def _cases(preset: str, data: Path | None) -> list[Case]:
     return build(few=False, objects=("cat", "pot1", "bear") if real else (), with_bunny=real)
 
 
-def _skipped(preset: str, data: Path | None) -> list[str]:
-    if preset == "full" and data is None:
-        return ["real-data cases (DiLiGenT, Quéau's bunny): no data found (set SFS_DATA)"]
-    return []
-
-
 SUITE = Suite(
-    name="sfs", description=__doc__.splitlines()[0].split(": ", 1)[1],
-    cases=_cases, skipped=_skipped,
+    name="sfs", description=_doc_title(__doc__), cases=_cases,
+    skipped=real_data_note("DiLiGenT, Quéau's bunny"),
     columns=(("case", "name", ""), ("albedo", "albedo", ""),
              ("mean error (deg)", "mean_deg", ".2f"), ("iterations", "iterations", "d"),
              ("time (s)", "time_s", ".1f")))
