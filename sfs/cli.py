@@ -345,6 +345,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_info.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p_info.set_defaults(func=_cmd_info)
 
+    from .bench.command import add_parser as add_bench_parser  # the suites live in sfs.bench
+
+    add_bench_parser(sub)
+
     p_r = sub.add_parser("render", help="render a synthetic scene to a DiLiGenT-layout folder")
     p_r.add_argument("scene", metavar="SCENE", help="sphere, cylinder, ellipsoid, vase, ripple, "
                      "peaks, terrain, ramp_with_step")
@@ -402,10 +406,6 @@ def build_parser() -> argparse.ArgumentParser:
     p_s.add_argument("--out", default=None, metavar="FILE", help="depth, normals, mask to .npz")
     p_s.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p_s.set_defaults(func=_cmd_sfs)
-
-    from .bench.command import add_parser as add_bench_parser  # the suites live in sfs.bench
-
-    add_bench_parser(sub)
     return parser
 
 
