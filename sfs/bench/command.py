@@ -37,7 +37,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="local processes, or a dask.distributed cluster (the [dask] extra)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="dask scheduler address (default: a local cluster of N workers)")
-    p.add_argument("--seed", type=int, default=0, help="seed of every noisy case (default 0)")
+    p.add_argument("--seed", type=int, default=0, metavar="N",
+                   help="seed of every noisy case (default 0)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
     return p
