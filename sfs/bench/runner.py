@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -69,7 +70,8 @@ def _dask_client(workers: int, scheduler: str | None):
                                   "'sfs-reflectance[dask]'") from None
     if scheduler:
         return Client(scheduler, timeout="20s"), None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None)
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None,
+                           env=_thread_env(workers))
     return Client(cluster), cluster
 
 
@@ -116,10 +118,25 @@ def run_cases(cases: Sequence[Case], *, seed: int = 0, workers: int = 1,
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        # spawn: torch's and OpenMP's thread pools do not survive a fork safely
-        with ProcessPoolExecutor(max_workers=min(workers, n),
-                                 mp_context=mp.get_context("spawn")) as pool:
-            futs = {pool.submit(run_case, case, seed, arrays): i for i, case in enumerate(cases)}
-            for fut in as_completed(futs):
-                done(futs[fut], fut.result())
+        saved = dict(os.environ)
+        # each worker gets its share of the cores (BLAS, OpenMP and torch read these at import;
+        # oversubscribed spinning threads slow everything down by far more than they gain)
+        os.environ.update(_thread_env(workers))
+        try:
+            # spawn: torch's and OpenMP's thread pools do not survive a fork safely
+            with ProcessPoolExecutor(max_workers=min(workers, n),
+                                     mp_context=mp.get_context("spawn")) as pool:
+                futs = {pool.submit(run_case, case, seed, arrays): i
+                        for i, case in enumerate(cases)}
+                for fut in as_completed(futs):
+                    done(futs[fut], fut.result())
+        finally:
+            os.environ.clear()
+            os.environ.update(saved)
     return results  # type: ignore[return-value]
+
+
+def _thread_env(workers: int) -> dict[str, str]:
+    """Thread counts for one of ``workers`` processes sharing this machine's cores."""
+    n = str(max(1, (os.cpu_count() or 1) // workers))
+    return {k: n for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
