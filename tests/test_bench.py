@@ -192,7 +192,7 @@ def _fine(params, rng, arrays):
 
 def test_a_new_suite_is_one_module_and_one_entry_and_failures_exit_2(monkeypatch, capsys):
     mod = types.ModuleType("_fake_suite")
-    mod.SUITE = Suite("fake", "a test suite", lambda preset, data: [
+    mod.SUITE = Suite("fake", "a test suite", lambda preset: [
         Case("ok", _fine, {"k": 1}), Case("bad", _failing, {"k": 2})],
         columns=(("case", "name", ""), ("value", "value", ".3f")))
     monkeypatch.setitem(sys.modules, "_fake_suite", mod)
@@ -242,3 +242,17 @@ def test_bench_subprocess(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert "not available yet" in proc.stderr.strip().splitlines()[-1]
+
+
+def test_full_presets_add_the_real_data_cases_when_the_data_is_there(monkeypatch, tmp_path):
+    import sfs.bench as bench
+
+    monkeypatch.setattr(bench, "run_cases", lambda cases, **kw: [{"case_time_s": 0.0}
+                                                                 for _ in cases])
+    without = bench.run_suite("ps", preset="full", data=None)
+    assert without["skipped"] == ["real-data cases (DiLiGenT): no data found (set SFS_DATA)"]
+    assert all(c["params"].get("object") is None for c in without["cases"])
+    with_data = bench.run_suite("ps", preset="full", data=tmp_path)
+    assert with_data["skipped"] == [] and len(with_data["cases"]) > len(without["cases"])
+    assert {c["params"].get("object") for c in with_data["cases"]} >= {None, "ball", "cat", "pot1"}
+    assert bench.run_suite("ps", preset="quick", data=tmp_path)["skipped"] == []

@@ -13,7 +13,7 @@ from __future__ import annotations
 import importlib
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,8 +32,10 @@ PRESETS = ("full", "quick", "tiny")
 class Suite:
     """A named list of cases, how to print them, and what to draw from them.
 
-    cases(preset, data) -> list of Case; ``data`` is the real-data folder or None (cases that need
-    it are left out, and said so in ``skipped``).
+    cases(preset) -> list of Case: the synthetic cases of a preset.
+    real_cases() -> list of Case (optional): the cases that need the real data, run with the
+    ``full`` preset when the data is found (``$SFS_DATA`` or ``../shared/data``); ``real_what``
+    names them in ``skipped`` when it is not.
     columns: (header, key, format) for the table; ``key`` is ``"name"`` (the case's name) or is
     looked up in the case's parameters, then its results.
     figures(records, out_dir) -> list of written paths (optional; the paper suite's PNGs).
@@ -47,7 +49,8 @@ class Suite:
     figures: Callable[[list[dict[str, Any]], Path], list[str]] | None = None
     needs_arrays: bool = False
     rows: Callable[[list[dict[str, Any]]], list[dict[str, Any]]] | None = None
-    skipped: Callable[[str, Path | None], list[str]] = field(default=lambda preset, data: [])
+    real_cases: Callable[[], list[Case]] | None = None
+    real_what: str = ""
 
 
 #: name -> module holding ``SUITE`` (imported when the suite runs).
@@ -62,16 +65,6 @@ PLANNED: dict[str, str] = {
     "contour": "the contour suite is not available yet (it arrives with "
                "sfs.refine_occluding_contour)",
 }
-
-
-def real_data_note(what: str) -> Callable[[str, Path | None], list[str]]:
-    """A suite's ``skipped``: its full preset has real-data cases (``what``) when data is found."""
-
-    def skipped(preset: str, data: Path | None) -> list[str]:
-        return [f"real-data cases ({what}): no data found (set SFS_DATA)"] \
-            if preset == "full" and data is None else []
-
-    return skipped
 
 
 def _doc_title(doc: str) -> str:
@@ -145,7 +138,13 @@ def run_suite(name: str, *, preset: str = "full", seed: int = 0, workers: int = 
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
     suite = get_suite(name)
-    cases = suite.cases(preset, data)
+    cases = suite.cases(preset)
+    skipped = []
+    if preset == "full" and suite.real_cases is not None:
+        if data is not None:
+            cases = cases + suite.real_cases()
+        else:
+            skipped.append(f"real-data cases ({suite.real_what}): no data found (set SFS_DATA)")
     t0 = time.perf_counter()
 
     def report(i, n, case, res):
@@ -164,7 +163,7 @@ def run_suite(name: str, *, preset: str = "full", seed: int = 0, workers: int = 
         "parameters": {"preset": preset, "seed": seed, "workers": workers, "executor": executor,
                        "scheduler": scheduler, "images": images,
                        "data": None if data is None else str(data)},
-        "skipped": suite.skipped(preset, data), "cases": records,
+        "skipped": skipped, "cases": records,
         "errors": sum("error" in r for r in results),
         "time_s": time.perf_counter() - t0,
     }

@@ -11,12 +11,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from . import Suite, _doc_title, real_data_note
+from . import Suite, _doc_title
 from ._meta import find_data
 from .runner import Case
 
@@ -96,7 +95,7 @@ def real_cases(vase: bool = True, objects=DILIGENT) -> list[Case]:
     return cases
 
 
-def _cases(preset: str, data: Path | None) -> list[Case]:
+def _cases(preset: str) -> list[Case]:
     if preset == "tiny":
         scenes, size, noise = ("sphere", "peaks"), 32, (0.02,)
     elif preset == "quick":
@@ -112,13 +111,11 @@ def _cases(preset: str, data: Path | None) -> list[Case]:
                 cases.append(Case(f"{scene}/noise={nz:g}/{m}", synthetic,
                                   {"scene": scene, "size": size, "noise": nz, "method": m},
                                   rng_keys=("scene", "size", "noise")))
-    if preset == "full" and data is not None:
-        cases += real_cases()
     return cases
 
 
 SUITE = Suite(
-    name="integration", description=_doc_title(__doc__), cases=_cases,
-    skipped=real_data_note("Quéau's vase, DiLiGenT"),
+    name="integration", description=_doc_title(__doc__), cases=_cases, real_cases=real_cases,
+    real_what="Quéau's vase, DiLiGenT",
     columns=(("case", "name", ""), ("RMSE (px)", "rmse", ".4f"), ("MADE (mm)", "made_mm", ".3f"),
              ("time (s)", "time_s", ".3f")))

@@ -141,7 +141,7 @@ def fig7_8_sphere(params, rng, arrays) -> dict[str, Any]:
     return {**out, "_arrays": arrs}
 
 
-def _cases(preset: str, data: Path | None) -> list[Case]:
+def _cases(preset: str) -> list[Case]:
     tiny = preset == "tiny"
     sphere = {"size": 129, "radius": 60} if tiny else {"size": 257, "radius": 120}
     return [

@@ -12,14 +12,13 @@ Mean angular error of the normals over the valid mask, degrees.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import reflectance
 
-from . import Suite, _doc_title, real_data_note
+from . import Suite, _doc_title
 from ._meta import find_data
 from .runner import Case
 
@@ -118,7 +117,7 @@ def real_cases(objects=("ball", "cat", "pot1"), stride: int = 1, noise=(0.0, 0.0
     return cases
 
 
-def _cases(preset: str, data: Path | None) -> list[Case]:
+def _cases(preset: str) -> list[Case]:
     if preset == "tiny":
         scenes, size, models, noise, nl = ("sphere",), 32, ("lambert", "wolff"), (0.01,), 12
     elif preset == "quick":
@@ -138,14 +137,12 @@ def _cases(preset: str, data: Path | None) -> list[Case]:
                                       {"scene": scene, "size": size, "lights": nl,
                                        "model": model, "model_params": MODELS[model][1],
                                        "noise": nz, "method": method}, rng_keys=_NOISE_KEYS))
-    if preset == "full" and data is not None:
-        cases += real_cases()
     return cases
 
 
 SUITE = Suite(
-    name="ps", description=_doc_title(__doc__), cases=_cases,
-    skipped=real_data_note("DiLiGenT"),
+    name="ps", description=_doc_title(__doc__), cases=_cases, real_cases=real_cases,
+    real_what="DiLiGenT",
     columns=(("case", "name", ""), ("pixels", "valid", "d"),
              ("mean (deg)", "mean_angular_error_deg", ".3f"),
              ("median (deg)", "median_angular_error_deg", ".3f"), ("time (s)", "time_s", ".2f")))

@@ -15,14 +15,13 @@ same cases and adds time against image size.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from reflectance import get_model
 
-from . import Suite, _doc_title, real_data_note
+from . import Suite, _doc_title
 from ._meta import find_data
 from .runner import Case
 
@@ -203,7 +202,13 @@ def build(*, few: bool, sphere_size=(160, 60), vase_size=(160, 128), objects=(),
     return cases
 
 
-def _cases(preset: str, data: Path | None) -> list[Case]:
+def real_cases() -> list[Case]:
+    """The real-data cases of the full preset: DiLiGenT cat, pot1 and bear; Quéau's bunny."""
+    return [c for c in build(few=False, objects=("cat", "pot1", "bear"), with_bunny=True)
+            if c.func in (diligent, bunny)]
+
+
+def _cases(preset: str) -> list[Case]:
     if preset == "tiny":
         return [Case("sphere/lambert/noise=0.01/lambert/variational", sphere,
                      {"scene": "sphere", "size": 32, "radius": 12, "light": "oblique",
@@ -211,13 +216,12 @@ def _cases(preset: str, data: Path | None) -> list[Case]:
                       "noise": 0.01, "albedo": "known"}, rng_keys=_IMAGE_KEYS)]
     if preset == "quick":
         return build(few=True, sphere_size=(96, 36), vase_size=(96, 80))
-    real = data is not None
-    return build(few=False, objects=("cat", "pot1", "bear") if real else (), with_bunny=real)
+    return build(few=False)
 
 
 SUITE = Suite(
-    name="sfs", description=_doc_title(__doc__), cases=_cases,
-    skipped=real_data_note("DiLiGenT, Quéau's bunny"),
+    name="sfs", description=_doc_title(__doc__), cases=_cases, real_cases=real_cases,
+    real_what="DiLiGenT, Quéau's bunny",
     columns=(("case", "name", ""), ("albedo", "albedo", ""),
              ("mean error (deg)", "mean_deg", ".2f"), ("iterations", "iterations", "d"),
              ("time (s)", "time_s", ".1f")))
