@@ -167,7 +167,7 @@ def test_missing_dask_is_bad_input_naming_the_extra(capsys, monkeypatch):
 
 
 @pytest.mark.parametrize("argv, match", [
-    (["--suite", "contour"], "not available yet"),
+    (["--suite", "future"], "not available yet"),
     (["--suite", "bogus"], "unknown suite 'bogus'"),
     (["--images"], "--images needs --out"),
     (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler goes with --executor dask"),
@@ -175,7 +175,10 @@ def test_missing_dask_is_bad_input_naming_the_extra(capsys, monkeypatch):
     (["--executor", "spark"], "invalid choice"),
     (["--quick", "--tiny"], "not allowed with"),
 ])
-def test_bad_input(argv, match, capsys):
+def test_bad_input(argv, match, capsys, monkeypatch):
+    import sfs.bench as bench
+
+    monkeypatch.setitem(bench.PLANNED, "future", "the future suite is not available yet")
     code, out, err = _bench(capsys, *argv)
     assert code == 1 and out == ""
     (line,) = err.strip().splitlines()
@@ -207,7 +210,7 @@ def test_a_new_suite_is_one_module_and_one_entry_and_failures_exit_2(monkeypatch
 def test_all_runs_the_suites_that_exist(capsys, monkeypatch):
     import sfs.bench as bench
 
-    assert "contour" in PLANNED and "contour" not in SUITES
+    assert "contour" in SUITES and not PLANNED
     seen = []
     monkeypatch.setattr(bench, "run_cases", lambda cases, **kw: seen.append(len(cases)) or
                         [{"case_time_s": 0.0} for _ in cases])
@@ -238,10 +241,13 @@ def test_bench_subprocess(tmp_path):
     assert "| claim | seed | this library |" in proc.stdout and "[paper" not in proc.stdout
     assert (tmp_path / "paper.json").is_file() and (tmp_path / "paper" / "fig8_isophotes.png")\
         .is_file()
-    proc = subprocess.run([sys.executable, "-m", "sfs.cli", "bench", "--suite", "contour"],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 1 and "Traceback" not in proc.stderr
-    assert "not available yet" in proc.stderr.strip().splitlines()[-1]
+    proc = subprocess.run([sys.executable, "-m", "sfs.cli", "bench", "--suite", "contour",
+                           "--tiny", "--json", "--quiet"], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    sphere = next(c for c in doc["cases"] if c["params"]["scene"] == "sphere")
+    assert sphere["result"]["refined_px"] < 0.1 < sphere["result"]["iso_50pct_px"]
 
 
 def test_full_presets_add_the_real_data_cases_when_the_data_is_there(monkeypatch, tmp_path):

@@ -59,12 +59,10 @@ SUITES: dict[str, str] = {
     "ps": "sfs.bench.ps",
     "integration": "sfs.bench.integration",
     "sfs": "sfs.bench.sfs_suite",
+    "contour": "sfs.bench.contour_suite",
 }
 #: Suites the command line names that are not available yet.
-PLANNED: dict[str, str] = {
-    "contour": "the contour suite is not available yet (it arrives with "
-               "sfs.refine_occluding_contour)",
-}
+PLANNED: dict[str, str] = {}
 
 
 def _doc_title(doc: str) -> str:
