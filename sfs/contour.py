@@ -80,7 +80,8 @@ class ContourResult:
     ``offset`` (N,) signed move from the coarse contour along the normal, px (positive:
     outward); ``curve`` (N,) index of the coarse curve each point refines; ``mask`` the refined
     mask (pixel centres inside the refined contour; None for open polylines); ``profiles``
-    the number of contour samples fitted, of which ``len(points)`` were trusted.
+    the number of contour samples fitted, of which ``len(points)`` were trusted; ``history``
+    one entry per pass (strips fitted, iterations, median offset).
     """
 
     points: np.ndarray
@@ -648,7 +649,7 @@ def refine_occluding_contour(image: Any, mask: Any = None, *, model: Any = "lamb
             # samples within reach of the smoothing
             k = int(math.ceil(2 * smooth / spacing)) + 1
             occ_r = ~maximum_filter1d(~occ_r, 2 * k + 1, mode="wrap" if closed else "nearest")
-        sm, tan, nrm, kappa = _frame(pts, closed, smooth / spacing)
+        sm, _, nrm, kappa = _frame(pts, closed, smooth / spacing)
         sign = _outward_sign(sm, nrm, cmask, img, closed)
         samples.append(dict(curve=ci, closed=closed, pts=sm, u=sign * nrm, kappa=sign * kappa,
                             occ=occ_r, occ0=occ0, coarse=sm.copy(), raw=pts))
