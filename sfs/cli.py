@@ -391,6 +391,16 @@ def _write_overlay(path: str, image, res) -> None:
         raise OSError(f"cannot write {path}")
 
 
+def _one_image_arguments(p: argparse.ArgumentParser, mask_help: str) -> None:
+    """IMAGE, --light, --model, --param and --mask: the arguments of the one-image commands."""
+    p.add_argument("image", metavar="IMAGE", help="grey image (PNG/TIFF; colour is averaged) "
+                   "or .npy radiance")
+    p.add_argument("--light", required=True, metavar="x,y,z", help="direction toward the light")
+    p.add_argument("--model", default="lambert", help="reflectance model name (sfs info)")
+    p.add_argument("--param", action="append", metavar="K=V", help="model parameter")
+    p.add_argument("--mask", default=None, metavar="FILE", help=mask_help)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (subcommands are added by later issues)."""
     parser = _Parser(prog="sfs", description="Shape from shading, photometric stereo, normal "
@@ -445,12 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_in.set_defaults(func=_cmd_integrate)
 
     p_s = sub.add_parser("sfs", help="shape from shading: depth and normals from one image")
-    p_s.add_argument("image", metavar="IMAGE", help="grey image (PNG/TIFF; colour is averaged) "
-                     "or .npy radiance")
-    p_s.add_argument("--light", required=True, metavar="x,y,z", help="direction toward the light")
-    p_s.add_argument("--model", default="lambert", help="reflectance model name (sfs info)")
-    p_s.add_argument("--param", action="append", metavar="K=V", help="model parameter")
-    p_s.add_argument("--mask", default=None, metavar="FILE", help="mask image or .npy")
+    _one_image_arguments(p_s, "mask image or .npy")
     p_s.add_argument("--K", default=None, metavar="FILE", help="3x3 intrinsics (.txt/.npy): "
                      "perspective")
     p_s.add_argument("--method", default="variational", help="variational | horn | tsai_shah")
@@ -464,13 +469,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_s.set_defaults(func=_cmd_sfs)
 
     p_c = sub.add_parser("contour", help="sub-pixel occluding contour, model-aware")
-    p_c.add_argument("image", metavar="IMAGE", help="grey image (PNG/TIFF; colour is averaged) "
-                     "or .npy radiance")
-    p_c.add_argument("--light", required=True, metavar="x,y,z", help="direction toward the light")
-    p_c.add_argument("--model", default="lambert", help="reflectance model name (sfs info)")
-    p_c.add_argument("--param", action="append", metavar="K=V", help="model parameter")
-    p_c.add_argument("--mask", default=None, metavar="FILE", help="coarse mask image or .npy "
-                     "(default: a low threshold from Otsu's split)")
+    _one_image_arguments(p_c, "coarse mask image or .npy (default: a low threshold from "
+                         "Otsu's split)")
     p_c.add_argument("--psf", type=float, default=None, metavar="SIGMA",
                      help="Gaussian blur of the optics beyond the pixel, px")
     p_c.add_argument("--out", default=None, metavar="FILE.json", help="points, normals, radii, "

@@ -320,22 +320,11 @@ def _ball():
 def test_diligent_ball_photograph():
     """The real ball lit from the side (its most oblique light, 43 degrees): the refined
     points lie within a pixel of the circle fitted to DiLiGenT's mask, and the fitted radius
-    of curvature is the ball's."""
-    from sfs.io import _imread
+    of curvature is the ball's (the contour suite's case, run here)."""
+    from sfs.bench.contour_suite import ball
 
-    root = _ball()
-    L = np.loadtxt(root / "light_directions.txt")
-    inten = np.loadtxt(root / "light_intensities.txt")
-    k = int(np.argmax(np.hypot(L[:, 0], L[:, 1])))
-    img = (_imread(root / f"{k + 1:03d}.png") / inten[k]).mean(-1)
-    mask = _imread(root / "mask.png")
-    mask = (mask.max(-1) if mask.ndim == 3 else mask) > 0
-    pts = _coarse_points(np.pad(mask, 1)) - 1
-    A = np.c_[2 * pts, np.ones(len(pts))]
-    cx, cy, c0 = np.linalg.lstsq(A, (pts ** 2).sum(1), rcond=None)[0]
-    r = np.sqrt(c0 + cx ** 2 + cy ** 2)
-    res = refine_occluding_contour(img, mask, model="lambert", light=L[k])
-    d = _circle_distance(res.points, r, (cx, cy))
-    assert len(res.points) > 150
-    assert np.median(np.abs(d)) < 1.0
-    assert np.median(res.radius) == pytest.approx(r, rel=0.05)
+    _ball()
+    out = ball({"object": "ball", "model": "lambert"}, None, False)
+    assert out["image"] == 41 and out["points"] > 150
+    assert out["refined_px"] < 1.0
+    assert out["radius_px"] == pytest.approx(out["mask_circle_radius_px"], rel=0.05)
