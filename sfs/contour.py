@@ -24,8 +24,10 @@ function. Across a locally straight contour, the square projects onto ``u`` as a
 convolution of boxes of widths :math:`|u_x|` and :math:`|u_y|`, so the pixel value is a second
 difference of the second antiderivative of ``g`` -- computed from tables of
 :math:`f_u, \int f_u, \iint f_u` over ``(direction of u, x)`` with cubic Hermite interpolation;
-the background's share is closed-form. A Gaussian PSF adds Gauss-Hermite nodes along ``u``; a
-kernel array adds its own taps, projected onto ``u``.
+the background's share is closed-form. A Gaussian PSF adds quadrature nodes along ``u`` (a
+uniform rule, at most 0.5 px apart); a kernel array (a true convolution kernel, as
+``scipy.ndimage.convolve``; flip one meant for ``cv2.filter2D``) adds its taps, projected onto
+``u``.
 
 Sampling. The profile of a contour point is made of the pixels whose centres lie in a strip
 along its normal (``width`` px wide, from ``length`` px inside to ``search`` px outside the
@@ -35,11 +37,13 @@ an amount that depends on the sub-pixel phase, which the model would then have t
 
 Fit. Per profile, the contour offset ``s0``, ``log R``, ``a`` and ``b`` by Levenberg-Marquardt
 (all profiles at once, batched 4 x 4 systems) on Huber-weighted residuals (iteratively
-reweighted: outliers, clutter in the background), started at the outermost crossing of 15% of
-the profile's contrast; a second pass re-centres the strips on the refined contour with its
-normals. A point is kept ("trusted") where the fitted profile is lit enough (its contrast at
-least ``min_contrast`` of the image's bright level), the offset's standard error is at most
-``max_sigma`` px, and the fit stayed inside its search range.
+reweighted: outliers, clutter in the background), started at the outermost crossing of 5% of
+the profile's contrast and a small grid of offsets and radii; a second pass re-centres the
+strips that moved or turned on the refined contour with its normals. A point is kept
+("trusted") where the fit converged inside its search range, the fitted profile is lit enough
+(its contrast at least ``min_contrast`` of the image's bright level), the offset's standard
+error is at most ``max_sigma`` px, and the profile's residual is not an outlier among the
+profiles' (at most 4 times their median, or 0.2% of the bright level).
 
 Coordinates: points are (x, y) = (column, row) with pixel centres at integers (DESIGN.md,
 :mod:`sfs.conventions`); normals are unit vectors in the same (x, y) frame, pointing out of the
@@ -137,9 +141,9 @@ def _psf_nodes(psf, u):
     if psf is None:
         return np.zeros((K, 1)), np.ones((K, 1))
     if isinstance(psf, float):
-        # a uniform rule sigma / 2 apart out to 3.5 sigma: the pixel-filtered profile has
-        # kinks, where Gauss-Hermite nodes are poor (15 nodes whatever sigma)
-        z = np.linspace(-3.5 * psf, 3.5 * psf, 15)
+        # a uniform rule out to 3.5 sigma, nodes at most sigma / 2 and 0.5 px apart: the
+        # pixel-filtered profile has kinks, where Gauss-Hermite nodes do poorly
+        z = np.linspace(-3.5 * psf, 3.5 * psf, max(15, int(math.ceil(7 * psf / 0.5)) + 1))
         w = np.exp(-0.5 * (z / psf) ** 2)
         return np.broadcast_to(z, (K, z.size)), np.broadcast_to(w / w.sum(), (K, z.size))
     iy, ix = np.nonzero(psf > 0)
@@ -148,11 +152,15 @@ def _psf_nodes(psf, u):
     # taps projected onto each normal, binned 0.25 px apart (the kernel's profile along u)
     proj = -(u[:, :1] * dx[None] + u[:, 1:] * dy[None])
     lo = np.floor(proj.min() / 0.25)
-    bins = np.round(proj / 0.25 - lo).astype(int)
-    nb = int(bins.max()) + 1
+    pos = proj / 0.25 - lo
+    b0 = np.floor(pos).astype(int)
+    frac = pos - b0  # each tap split linearly between its two bins: the mean is kept
+    nb = int(b0.max()) + 2
     wsum = np.zeros((K, nb))
-    np.add.at(wsum, (np.repeat(np.arange(K), bins.shape[1]), bins.ravel()),
-              np.broadcast_to(psf[iy, ix], proj.shape).ravel())
+    rows = np.repeat(np.arange(K), b0.shape[1])
+    tw = np.broadcast_to(psf[iy, ix], proj.shape)
+    np.add.at(wsum, (rows, b0.ravel()), (tw * (1 - frac)).ravel())
+    np.add.at(wsum, (rows, b0.ravel() + 1), (tw * frac).ravel())
     keep = wsum.max(0) > 1e-3 * wsum.max()  # the far tails weigh nothing
     centres = (np.arange(nb) + lo) * 0.25
     w = wsum[:, keep]
@@ -173,7 +181,8 @@ def _as_curves(mask_or_curves, shape):
             if c.ndim != 2 or c.shape[1] != 2 or len(c) < 3 or not np.all(np.isfinite(c)):
                 raise ValueError(f"mask: contour {i} must be a finite (N, 2) array of (x, y) "
                                  f"with N >= 3, got shape {c.shape}")
-            closed = bool(np.hypot(*(c[0] - c[-1])) <= 1.5)
+            seg = np.median(np.hypot(*np.diff(c, axis=0).T))
+            closed = bool(np.hypot(*(c[0] - c[-1])) <= max(1.5, 2 * seg))
             if closed and np.allclose(c[0], c[-1]):
                 c = c[:-1]
             out.append((c, closed, np.ones(len(c), bool)))
@@ -253,13 +262,13 @@ class _Tables:
         self.t = np.linspace(0.0, 1.0, _NT)
         self.x = self.t ** 2
         self.phi = np.linspace(0.0, 2 * np.pi, _NPHI)
-        # camera frame: the image direction (u_x, u_y) is (u_x, -u_y, 0); v = (0, 0, 1) basis
-        # completed by Gram-Schmidt for any view
+        # camera frame: the image direction (u_x, u_y) is w = (u_x, -u_y, 0) on the sensor;
+        # the surface normal on the contour is perpendicular to the view and projects onto w:
+        # w - (w . v / v_z) z, normalised (w itself when v = z)
         v = view
-        e1 = np.array([1.0, 0.0, 0.0]) - v[0] * v
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(v, e1)
-        ucam = (np.cos(self.phi)[:, None] * e1 - np.sin(self.phi)[:, None] * e2)
+        w = np.stack([np.cos(self.phi), -np.sin(self.phi), np.zeros_like(self.phi)], -1)
+        ucam = w - (w @ v / v[2])[:, None] * np.array([0.0, 0.0, 1.0])
+        ucam /= np.linalg.norm(ucam, axis=1, keepdims=True)
         sin_psi = 1.0 - self.x
         cos_psi = np.sqrt(np.clip(1.0 - sin_psi ** 2, 0.0, 1.0))
         n = sin_psi[None, :, None] * ucam[:, None, :] + cos_psi[None, :, None] * v
@@ -377,7 +386,8 @@ def _gather(img, c, u, kappa, length, search, width):
     grid = (c[:, None, None, :] + ss[None, :, None, None] * u[:, None, None, :]
             + tt[None, None, :, None] * tvec[:, None, None, :])
     pix = np.rint(grid).reshape(K, -1, 2).astype(np.int64)
-    lin = pix[..., 1] * (w + 2) + pix[..., 0]  # unique key per pixel (x in [-1, w])
+    reach = int(math.ceil(length + search + width)) + 3
+    lin = (pix[..., 1] + reach) * (w + 2 * reach) + pix[..., 0] + reach  # unique per pixel
     order = np.argsort(lin, axis=1, kind="stable")
     lin = np.take_along_axis(lin, order, axis=1)
     pix = np.take_along_axis(pix, order[..., None], axis=1)
@@ -388,7 +398,7 @@ def _gather(img, c, u, kappa, length, search, width):
     tau = np.einsum("kpi,ki->kp", d, tvec)
     inimg = (pix[..., 0] >= 0) & (pix[..., 0] < w) & (pix[..., 1] >= 0) & (pix[..., 1] < h)
     # distance to the contour, which bends away from its tangent by kappa tau^2 / 2
-    s = s_lin + 0.5 * kappa[:, None] * tau * tau
+    s = s_lin + 0.5 * kappa[:, None] * tau * tau / np.maximum(1 + kappa[:, None] * s_lin, 0.1)
     valid = first & inimg & (np.abs(tau) <= half) & (s >= -length) & (s <= search)
     # compact the valid pixels to the front of each row
     nvalid = valid.sum(1)
@@ -411,7 +421,7 @@ def _footprint(u):
 
 
 def _init_theta(s, vals, valid, rows, R0, w1, w2, tau, wq, length):
-    """Offset at the outermost crossing of 15% of the contrast; R from a short grid; a, b by
+    """Offset at the outermost crossing of 5% of the contrast; R from a short grid; a, b by
     least squares."""
     K = s.shape[0]
     big = np.where(valid, vals, -np.inf)
@@ -492,6 +502,7 @@ def _fit(s, vals, valid, rows, theta, w1, w2, tau, wq, *, length, search, max_it
     eye = np.eye(4)
     act = np.arange(K)
     it = 0
+    converged = np.zeros(K, bool)
     for _ in range(max_iter):
         it += 1
         Ja, ra, ma = J[act], r[act], m[act]
@@ -501,24 +512,25 @@ def _fit(s, vals, valid, rows, theta, w1, w2, tau, wq, *, length, search, max_it
         H = np.einsum("kpi,kpj->kij", Jw, Ja)
         g = np.einsum("kpi,kp->ki", Jw, ra)
         d = np.einsum("kii->ki", H)
-        A = H + (lam[act, None] * d + 1e-12 * (d.max(1, keepdims=True) + 1e-300))[..., None] \
-            * eye
+        A = H + (lam[act, None] * d + 1e-12 * d + 1e-300)[..., None] * eye
         with np.errstate(all="ignore"):
             step = -np.linalg.solve(A, g[..., None])[..., 0]
         step = np.where(np.isfinite(step), step, 0.0)
         step[:, 0] = np.clip(step[:, 0], -2.0, 2.0)
         step[:, 1] = np.clip(step[:, 1], -0.7, 0.7)  # at most 2x in R per step
-        trial = np.clip(theta[act] + step, lo, hi)
+        theta_prev = theta[act]
+        trial = np.clip(theta_prev + step, lo, hi)
         tval, tJ = _pixel_model(rows[act], s[act], trial, w1[act], w2[act], tau[act], wq[act])
         tr = (tval - vals[act]) * ma
         ok = np.sum(wts * tr * tr, 1) <= cost
         acc = act[ok]
         theta[acc], J[acc], r[acc] = trial[ok], tJ[ok], tr[ok]
         lam[act] = np.where(ok, np.maximum(lam[act] / 3, 1e-9), lam[act] * 4)
-        done = (ok & (np.abs(step[:, 0]) < tol) & (np.abs(step[:, 1]) < 1e-2)) \
+        moved = trial - theta_prev
+        done = (ok & (np.abs(moved[:, 0]) < tol) & (np.abs(moved[:, 1]) < 1e-2)) \
             | (lam[act] >= 1e8)
+        converged[act[done & (lam[act] < 1e8)]] = True
         act = act[~done]
-
         if act.size == 0:
             break
     wts = _huber(r, scale) * m
@@ -528,10 +540,11 @@ def _fit(s, vals, valid, rows, theta, w1, w2, tau, wq, *, length, search, max_it
     s2 = np.maximum(np.sum(wts * r * r, 1) / nvalid, noise_floor ** 2)
     cov = np.full((K, 4), np.inf)
     with np.errstate(all="ignore"):
-        good = np.linalg.cond(H) < 1e14
+        dn = 1.0 / np.sqrt(np.maximum(np.einsum("kii->ki", H), 1e-300))
+        good = np.linalg.cond(H * dn[:, :, None] * dn[:, None, :]) < 1e14  # scale-free
     if good.any():
         cov[good] = np.einsum("kii->ki", np.linalg.inv(H[good])) * s2[good, None]
-    return theta, cov, it, np.sqrt(s2)
+    return theta, cov, it, np.sqrt(s2), converged
 
 
 # ----------------------------------------------------------------------------- front door
@@ -539,7 +552,7 @@ def refine_occluding_contour(image: Any, mask: Any = None, *, model: Any = "lamb
                              light: Any = None, view: Any = (0.0, 0.0, 1.0),
                              irradiance: float = 1.0, psf: Any = None, length: float = 16.0,
                              search: float = 10.0, width: float = 2.0, spacing: float = 1.0,
-                             smooth: float = 2.0, passes: int = 2, min_contrast: float = 0.1,
+                             smooth: float = 4.0, passes: int = 2, min_contrast: float = 0.1,
                              max_sigma: float = 0.25, max_iter: int = 40,
                              tol: float = 1e-3) -> ContourResult:
     """Refine a coarse occluding contour to sub-pixel accuracy with the reflectance model.
@@ -672,7 +685,10 @@ def refine_occluding_contour(image: Any, mask: Any = None, *, model: Any = "lamb
     noise_floor = 1e-9 * bright
     sel = np.arange(len(c))  # the profiles (re)fitted in this pass
     cov = np.zeros((len(c), 4))
+    rms = np.full(len(c), np.inf)  # residual scale of each profile's fit
+    conv = np.zeros(len(c), bool)
     for p in range(passes):
+        c_start = c.copy()
         if sel.size:
             uu = u[sel]
             rows = tables.rows(uu)
@@ -694,11 +710,12 @@ def refine_occluding_contour(image: Any, mask: Any = None, *, model: Any = "lamb
                 if not sel.size:
                     break
             th = theta[sel]
-            th[:, 0] = 0.0
-            th, cv, it, _ = _fit(s, vals, valid, rows, th, w1, w2, tau, wq, length=length,
-                                 search=search, max_iter=max_iter, tol=tol,
-                                 noise_floor=noise_floor)
-            theta[sel], cov[sel] = th, cv
+            if p:  # the strips were re-centred on the refined points
+                th[:, 0] = 0.0
+            th, cv, it, rms_s, conv_s = _fit(s, vals, valid, rows, th, w1, w2, tau, wq,
+                                             length=length, search=search, max_iter=max_iter,
+                                             tol=tol, noise_floor=noise_floor)
+            theta[sel], cov[sel], rms[sel], conv[sel] = th, cv, rms_s, conv_s
             c[sel] = c[sel] + th[:, :1] * uu
             its += it
             history.append(dict(passes=p + 1, profiles=int(sel.size), iterations=it,
@@ -706,8 +723,13 @@ def refine_occluding_contour(image: Any, mask: Any = None, *, model: Any = "lamb
         if p + 1 < passes:
             # re-centre the strips that moved (or turned) on the smoothed refined curves,
             # with their normals; the others keep their fit
-            c2, u2, kap2 = _reframe(c, cid, samples, smooth / spacing)
-            turned = np.einsum("ki,ki->k", u, u2) < math.cos(math.radians(3.0))
+            # strips whose fit is not to be trusted (at a bound, uncertain, not converged)
+            # would bend their neighbours' normals: they follow the good ones around them
+            good = (lit_all & conv & (np.sqrt(cov[:, 0]) <= max_sigma)
+                    & (theta[:, 0] > -length + 1) & (theta[:, 0] < search - 1))
+            cf = _follow_good(c, c_start, u, good, cid, samples)
+            c2, u2, kap2 = _reframe(cf, cid, samples, smooth / spacing)
+            turned = np.einsum("ki,ki->k", u, u2) < math.cos(math.radians(1.0))
             moved = np.zeros(len(c), bool)
             moved[sel] = np.abs(theta[sel, 0]) > search / 2
             sel = np.nonzero((moved | turned) & lit_all)[0]
@@ -722,7 +744,10 @@ def refine_occluding_contour(image: Any, mask: Any = None, *, model: Any = "lamb
     fmax = np.max(np.where(np.arange(_NT) <= j[:, None], rows.f, -np.inf), axis=1)
     contrast = np.abs(a * fmax - b)
     sig = np.sqrt(cov[:, 0])
-    trusted = ((contrast >= min_contrast * bright) & (sig <= max_sigma) & (a > 0)
+    fitted = np.isfinite(rms)
+    rms_cap = max(4 * float(np.median(rms[fitted])), 0.002 * bright) if fitted.any() else 0.0
+    trusted = ((contrast >= min_contrast * bright) & (sig <= max_sigma) & (a > 0) & conv
+               & (rms <= rms_cap)
                & (theta[:, 0] > -length + 1) & (theta[:, 0] < search - 1)
                & np.isfinite(sig))
     offset = np.einsum("ki,ki->k", c - coarse, u)
@@ -752,6 +777,23 @@ def _runs(occ, closed):
     if closed and len(runs) > 1 and runs[0][0] == 0 and runs[-1][-1] == n - 1:
         runs = [np.concatenate([runs[-1], runs[0]])] + runs[1:-1]
     return runs
+
+
+def _follow_good(c, c_start, u, good, cid, samples):
+    """``c`` with the offsets of the rows not ``good`` interpolated, along each curve, from
+    the good rows around them (periodic on closed curves; unchanged where none is good)."""
+    off = np.einsum("ki,ki->k", c - c_start, u)
+    out = c.copy()
+    for d in samples:
+        rows = np.nonzero(cid == d["curve"])[0]
+        g = good[rows]
+        if not g.any() or g.all():
+            continue
+        idx = np.nonzero(d["occ"])[0]  # the rows' sample positions along the curve
+        f = np.interp(idx, idx[g], off[rows][g], period=len(d["occ"]) if d["closed"] else None)
+        bad = rows[~g]
+        out[bad] = c_start[bad] + f[~g, None] * u[bad]
+    return out
 
 
 def _reframe(pts, cid, samples, smooth):

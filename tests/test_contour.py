@@ -247,6 +247,26 @@ def test_shadowed_contour_is_not_trusted():
     assert res.success and np.all(res.normals[:, 0] > -0.25)
 
 
+def test_attached_shadow_scale_and_one_pass():
+    """Light above and to the side: where the attached shadow meets the contour no trusted
+    point strays (their neighbours' bad fits do not bend the normals); the result does not
+    depend on the image's scale; one pass from a mask 7 px too large still converges."""
+    L = np.array([0.3, 0.8, 0.5]) / np.linalg.norm([0.3, 0.8, 0.5])
+    b = ds.render(ds.sphere((H, H), R), Lambert(), L)
+    res = refine_occluding_contour(b.images[0], b.mask, model=Lambert(), light=L)
+    d = np.abs(_circle_distance(res.points))
+    assert len(res.points) > 250 and np.median(d) < 0.05 and d.max() < 0.5
+    img = ds.render(ds.sphere((H, H), R), Wolff(), FRONTAL).images[0]
+    img = img + 0.005 * img.max() * np.random.default_rng(0).standard_normal(img.shape)
+    runs = [refine_occluding_contour(img * k, _disc(R - 3), model=Wolff(), light=FRONTAL)
+            for k in (1e-6, 1.0, 1e7)]
+    assert len({len(r.points) for r in runs}) == 1
+    np.testing.assert_allclose(runs[0].sigma, runs[2].sigma, rtol=1e-6)
+    np.testing.assert_allclose(runs[0].points, runs[1].points, atol=1e-8)
+    one = refine_occluding_contour(img, _disc(R + 7), model=Wolff(), light=FRONTAL, passes=1)
+    assert np.median(np.abs(_circle_distance(one.points))) < 0.1
+
+
 @pytest.mark.parametrize("kwargs,match", [
     (dict(light=None), "light is required"),
     (dict(light=[0, 0, 0]), "light must be non-zero"),
