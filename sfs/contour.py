@@ -291,32 +291,31 @@ class _Tables:
         y0, y1, d0, d1 = F2[:, :-1], F2[:, 1:], F1[:, :-1] * h, F1[:, 1:] * h
         self.coef = np.stack([y0, d0, 3 * (y1 - y0) - 2 * d0 - d1, 2 * (y0 - y1) + d0 + d1], -1)
 
-    def rows(self, u):
-        """Per-profile tables for image normals ``u`` (K, 2), linear in the angle of ``u``."""
+    def lerp(self, T, u):
+        """Rows of a table ``T`` (NPHI, ...) at image normals ``u`` (K, 2), linear in the angle
+        of ``u``: (K, ...)."""
         ang = np.mod(np.arctan2(u[:, 1], u[:, 0]), 2 * np.pi)
         pos = ang / (self.phi[1] - self.phi[0])
         j = np.clip(np.floor(pos).astype(int), 0, _NPHI - 2)
-        w = pos - j
+        w = (pos - j).reshape((-1,) + (1,) * (T.ndim - 1))
+        return (1 - w) * T[j] + w * T[j + 1]
 
-        def lerp(T):
-            sh = (-1,) + (1,) * (T.ndim - 1)
-            return (1 - w).reshape(sh) * T[j] + w.reshape(sh) * T[j + 1]
-
-        return _Rows(lerp(self.coef), lerp(self.ends), lerp(self.f), np.arange(len(u)))
+    def rows(self, u):
+        """Per-profile tables for image normals ``u`` (K, 2)."""
+        return _Rows(self.lerp(self.coef, u), self.lerp(self.ends, u), np.arange(len(u)))
 
 
 @dataclass
 class _Rows:
     coef: np.ndarray  # (K, NT - 1, 4) Hermite coefficients of F2 per interval
     ends: np.ndarray  # (K, 3) f, F1, F2 at x = 1
-    f: np.ndarray  # (K, NT)
     idx: np.ndarray  # the profiles (rows of the tables) in use
 
     def __getitem__(self, sel):
-        return _Rows(self.coef, self.ends, self.f, self.idx[sel])
+        return _Rows(self.coef, self.ends, self.idx[sel])
 
 
-def _hermite(x, T: _Rows, need_f1=True):
+def _hermite(x, T: _Rows, need_f1=True):  # F1 is None unless need_f1
     """F1(x), F2(x) per profile (x (K, ...) >= 0): F2 by cubic Hermite on the t = sqrt(x)
     nodes, F1 its derivative; beyond x = 1, where the local model's hemisphere ends, f is
     held constant."""
@@ -331,13 +330,14 @@ def _hermite(x, T: _Rows, need_f1=True):
     c = T.coef.reshape(-1, 4)[jx + (T.idx * (_NT - 1))[:, None]]  # (K, M, 4)
     c0, c1, c2, c3 = c[..., 0], c[..., 1], c[..., 2], c[..., 3]
     G2 = ((c3 * s + c2) * s + c1) * s + c0
-    G1 = ((3 * c3 * s + 2 * c2) * s + c1) / hx if need_f1 else np.zeros_like(G2)
+    G1 = ((3 * c3 * s + 2 * c2) * s + c1) / hx if need_f1 else None
     ex = xf - xc
     if np.any(ex > 0):
         fl, F1l, F2l = (e[:, None] for e in T.ends[T.idx].T)
         G2 = np.where(ex > 0, F2l + F1l * ex + 0.5 * fl * ex * ex, G2)
-        G1 = np.where(ex > 0, F1l + fl * ex, G1)
-    return G1.reshape(shp), G2.reshape(shp)
+        if need_f1:
+            G1 = np.where(ex > 0, F1l + fl * ex, G1)
+    return (G1.reshape(shp) if need_f1 else None), G2.reshape(shp)
 
 
 def _pixel_model(rows, s, theta, w1, w2, tau, wq, *, jac=True, basis=False):
@@ -739,9 +739,9 @@ def refine_occluding_contour(image: Any, mask: Any = None, *, model: Any = "lamb
     R = np.exp(theta[:, 1])
     a, b = theta[:, 2], theta[:, 3]
     xmax = np.minimum(length / R, 1.0)
-    rows = tables.rows(u)
     j = np.clip(np.round(np.sqrt(xmax) * (_NT - 1)).astype(int), 1, _NT - 1)
-    fmax = np.max(np.where(np.arange(_NT) <= j[:, None], rows.f, -np.inf), axis=1)
+    fmax = np.max(np.where(np.arange(_NT) <= j[:, None], tables.lerp(tables.f, u), -np.inf),
+                  axis=1)
     contrast = np.abs(a * fmax - b)
     sig = np.sqrt(cov[:, 0])
     fitted = np.isfinite(rms)
