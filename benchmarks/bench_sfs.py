@@ -7,7 +7,8 @@
 * An ellipsoid (radii 56, 38, 29 px in 160 x 160) with Lambert and Wolff, solved with the same
   model: convex, but not the balloon start's shape.
 * The classic vase (Zhang et al. 1999) under frontal light, occluding contour from the renderer:
-  without and with the silhouette's depth known (goal <= 5 degrees).
+  from the mask and contour alone, with the planar-rim prior (goal <= 5 degrees; also 1%
+  noise), and with the silhouette's depth known.
 * DiLiGenT ground-truth normals (../shared/data/diligent_normals, half resolution) shaded with
   Lambert and Wolff at two lights, noise-free and with 1% noise, solved with the true model;
   the baselines beside the variational method for Lambert.
@@ -90,7 +91,8 @@ def main(argv=None) -> int:
           "time (s) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for c in out["cases"]:
-        extra = " (boundary depth known)" if c.get("boundary_depth") else ""
+        extra = {"planar_rim": " (planar rim)", "boundary_depth": " (boundary depth known)"}.get(
+            c.get("prior"), "")
         print(f"| {c['scene']}{extra} | {c.get('light', 'oblique')} | {c['rendered']} | "
               f"{c['solved']} | {c['method']} | {c['noise']:.0%} | {c['albedo']} | "
               f"{c['mean_deg']:.2f} | {c['time_s']:.1f} |")

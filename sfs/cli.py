@@ -316,6 +316,8 @@ def _cmd_sfs(args: argparse.Namespace) -> int:
     if args.albedo is not None:
         albedo = "estimate" if args.albedo == "estimate" else float(args.albedo)
     extra = {} if args.max_iter is None else {"max_iter": args.max_iter}
+    if args.planar_rim:
+        extra["planar_rim"] = args.planar_rim
     res = shape_from_shading(image, light, model=model, mask=mask, K=K, albedo=albedo,
                              irradiance=args.irradiance, method=args.method, **extra)
     out = {"image": args.image, "method": res.method, "model": model.to_dict(),
@@ -464,6 +466,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_s.add_argument("--irradiance", type=float, default=1.0, help="irradiance of the light")
     p_s.add_argument("--max-iter", type=int, default=None, metavar="N",
                      help="iterations per level (variational) or in all (baselines)")
+    p_s.add_argument("--planar-rim", type=float, default=0.0, metavar="W",
+                     help="weight of the prior that the occluding contour lies at one depth "
+                     "(variational; 0: none)")
     p_s.add_argument("--out", default=None, metavar="FILE", help="depth, normals, mask to .npz")
     p_s.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p_s.set_defaults(func=_cmd_sfs)

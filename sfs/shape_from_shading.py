@@ -217,6 +217,42 @@ def _outward(mask: np.ndarray, sigma: float = 1.5) -> tuple[np.ndarray, np.ndarr
                                                                    0.0)
 
 
+def _polyline_points(boundary: Any) -> np.ndarray | None:
+    """The contour polylines' points (x, y), resampled to <= 0.05 px apart; None unless
+    ``boundary`` is a list of polylines."""
+    if boundary is None or boundary is False or isinstance(boundary, str) or (
+            isinstance(boundary, np.ndarray) and boundary.ndim == 2):
+        return None
+    out = []
+    for c in boundary:
+        c = np.asarray(c, dtype=np.float64).reshape(-1, 2)
+        if len(c) > 1:
+            seg = np.diff(c, axis=0)
+            k = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / 0.05), 1).astype(int)
+            t = np.concatenate([np.arange(kk) / kk for kk in k])
+            out.append(np.repeat(c[:-1], k, axis=0) + np.repeat(seg, k, axis=0) * t[:, None])
+        out.append(c[-1:])
+    return np.concatenate(out)
+
+
+def _rim_distance(rim: np.ndarray, pts: np.ndarray | None, factor: int) -> np.ndarray:
+    """Per rim pixel of a level (``rim``, bool), the distance of its centre to the occluding
+    contour in that level's pixels: to the polylines' points ``pts`` (finest-level x, y) when
+    given, else 0.5 (a contour crossing between a mask pixel and its outer neighbour at a
+    uniformly distributed place). NaN off the rim."""
+    out = np.full(rim.shape, np.nan)
+    ri, rj = np.nonzero(rim)
+    if pts is None:
+        out[ri, rj] = 0.5
+        return out
+    from scipy.spatial import cKDTree
+
+    off = (factor - 1) / 2.0  # a level pixel's centre in finest-level coordinates
+    d, _ = cKDTree(pts).query(np.stack([factor * rj + off, factor * ri + off], -1))
+    out[ri, rj] = d / factor
+    return out
+
+
 def _boundary_from(boundary: Any, mask: np.ndarray) -> np.ndarray:
     """The occluding-boundary pixels: ``"mask"`` (all silhouette pixels), False/None (none), an
     (H, W) bool map, or contour polylines (list of (N, 2) image x, y) near which they lie."""
@@ -341,10 +377,17 @@ class _Level:
     factor: int  # fine pixels per coarse pixel (1 on the finest level)
     depth_prior: tuple | None = None
     normal_prior: tuple | None = None
+    rim: tuple | None = None  # (weight, distance of each rim pixel to the contour (H, W))
 
 
-def _pyramid(image, mask, s, K, boundary, depth_prior, normal_prior, *, levels, min_size):
-    out = [_Level(image, mask, s, K, boundary, 1, depth_prior, normal_prior)]
+def _pyramid(image, mask, s, K, boundary, depth_prior, normal_prior, *, levels, min_size,
+             planar_rim=0.0, contour_points=None):
+    def rim(b, factor):
+        return (planar_rim, _rim_distance(b, contour_points, factor)) if planar_rim > 0 \
+            else None
+
+    out = [_Level(image, mask, s, K, boundary, 1, depth_prior, normal_prior,
+                  rim(boundary, 1))]
     while levels is None or len(out) < levels:
         lv = out[-1]
         ii, jj = np.nonzero(lv.mask)
@@ -376,11 +419,79 @@ def _pyramid(image, mask, s, K, boundary, depth_prior, normal_prior, *, levels, 
             nrm = np.linalg.norm(v2, axis=-1, keepdims=True)
             v2 = np.where(nrm > 0.5, v2 / np.where(nrm > 0, nrm, 1), 0.0)
             np2 = (v2, wgt)
-        out.append(_Level(img2, m2, s2, _K_down2(lv.K), b2, lv.factor * 2, dp2, np2))
+        out.append(_Level(img2, m2, s2, _K_down2(lv.K), b2, lv.factor * 2, dp2, np2,
+                          rim(b2, lv.factor * 2)))
     return out[::-1]
 
 
 # --------------------------------------------------------------------------- variational
+def _rim_operator(m, rim, mx, my, weight, dist):
+    r"""The planar-rim prior of one level: the occluding contour lies at one depth.
+
+    Near a smooth occluding contour the surface's cross-section along the contour's normal
+    is a parabola on its side, so the depth rises as the square root of the distance ``s``
+    to the contour: :math:`z = z_c + a \sqrt{s}`. Each rim pixel ``p`` (its centre at
+    ``s_p``, from ``dist``) and its inner neighbour ``q`` along the inward normal (at
+    ``s_q = s_p + `` the step's projection on it) give the contour's depth beside them,
+    linear in the unknowns:
+    :math:`z_c = (1 + \alpha) z_p - \alpha z_q`, :math:`\alpha = \sqrt{s_p} / (\sqrt{s_q} -
+    \sqrt{s_p})`; the residuals are the differences of ``z_c`` between rim pixels that are
+    8-neighbours, each weighted ``sqrt(weight / n)`` (the free constant of the depth stays
+    free). Orthographic heights or perspective log depths alike (a fronto-parallel plane).
+    ``m`` the level's mask; ``rim``, ``mx``, ``my`` per mask pixel (the occluding pixels and
+    the outward direction, x right, y up); returns ``(idx (R, 4), coef (R, 4))`` or None."""
+    h, w = m.shape
+    n = int(m.sum())
+    idx = -np.ones((h, w), dtype=np.int64)
+    idx[m] = np.arange(n)
+    ii, jj = np.nonzero(m)
+    on = rim & (np.abs(mx) + np.abs(my) > 0)
+    ki = np.nonzero(on)[0]
+    if ki.size < 2:
+        return None
+    pi, pj = ii[ki], jj[ki]
+    inward = np.stack([my[ki], -mx[ki]], -1)  # (row, column) components
+    best = np.full(ki.size, -np.inf)
+    q = -np.ones(ki.size, dtype=np.int64)
+    step = np.zeros(ki.size)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di == 0 and dj == 0:
+                continue
+            ni, nj = pi + di, pj + dj
+            ok = (ni >= 0) & (ni < h) & (nj >= 0) & (nj < w)
+            k = np.full(ki.size, -1, dtype=np.int64)
+            k[ok] = idx[ni[ok], nj[ok]]
+            proj = inward[:, 0] * di + inward[:, 1] * dj
+            cos = proj / math.hypot(di, dj)
+            better = (k >= 0) & (cos > best)
+            best = np.where(better, cos, best)
+            q = np.where(better, k, q)
+            step = np.where(better, proj, step)
+    sp_ = np.maximum(dist[pi, pj], 1e-3)
+    good = (q >= 0) & (best > 0.5) & np.isfinite(sp_)
+    a = np.sqrt(sp_) / (np.sqrt(sp_ + step) - np.sqrt(sp_) + 1e-300)
+    # pairs of rim pixels that are 8-neighbours (each once)
+    slot = -np.ones((h, w), dtype=np.int64)
+    slot[pi[good], pj[good]] = np.nonzero(good)[0]
+    rows = []
+    for di, dj in ((0, 1), (1, -1), (1, 0), (1, 1)):
+        ni, nj = pi + di, pj + dj
+        ok = good & (ni >= 0) & (ni < h) & (nj >= 0) & (nj < w)
+        t = np.full(ki.size, -1, dtype=np.int64)
+        t[ok] = slot[ni[ok], nj[ok]]
+        s = np.nonzero(t >= 0)[0]
+        rows.append(np.stack([s, t[s]], -1))
+    pairs = np.concatenate(rows)
+    if pairs.size == 0:
+        return None
+    u, v = pairs[:, 0], pairs[:, 1]
+    c = math.sqrt(weight / n)
+    index = np.stack([ki[u], q[u], ki[v], q[v]], -1)
+    coef = c * np.stack([1 + a[u], -a[u], -(1 + a[v]), a[v]], -1)
+    return index, coef
+
+
 class _Energy:
     r"""The variational energy of one level, in the masked unknowns ``x`` (torch).
 
@@ -473,6 +584,7 @@ class _Energy:
         self.wb = torch.as_tensor(wb, **T)[:, None]
         self.has_b = bool(wb.any())
         # priors
+        self.rim = None if lv.rim is None else _rim_operator(m, b, mx, my, *lv.rim)
         self.dp = None
         self.np_w = None
         if lv.depth_prior is not None:
@@ -605,12 +717,6 @@ class _Energy:
         Js[:, :1] = cd * R
         return r, J, Js
 
-    def prior(self, xn: np.ndarray) -> float:
-        if self.dp is None:
-            return 0.0
-        w, v = self.dp
-        return float((w * (xn - v) ** 2).sum())
-
     def energy(self, x, s_est=None):
         """Total energy (torch scalar, differentiable in x) and the data part."""
         r = self.residuals(self.diffs(x), s_est)
@@ -619,15 +725,30 @@ class _Energy:
             w, v = self.dp
             e = e + (self.torch.as_tensor(w, **self.T) *
                      (x - self.torch.as_tensor(v, **self.T)) ** 2).sum()
+        if self.rim is not None:
+            idx, coef = self.rim
+            lx = (self.torch.as_tensor(coef, **self.T) * x[self.torch.as_tensor(idx)]).sum(-1)
+            e = e + (lx * lx).sum()
         return e, float((r[:, 0].detach() ** 2).sum())
+
+    def rim_matrix(self) -> sp.csr_matrix | None:
+        """The planar-rim residuals as a sparse matrix ``L`` (rows x unknowns): ``|L x|^2``."""
+        if self.rim is None:
+            return None
+        idx, coef = self.rim
+        rows = np.repeat(np.arange(idx.shape[0]), idx.shape[1])
+        return sp.csr_matrix((coef.ravel(), (rows, idx.ravel())), shape=(idx.shape[0], self.n))
 
 
 _DIRECT_MAX = 2_000  # unknowns up to which SuperLU beats the inexact multigrid CG (measured)
 # The iterative step is an inexact Gauss-Newton step (Levenberg-Marquardt checks that it
 # descends): CG from zero on an SPD system decreases the quadratic model at every iteration,
 # so a truncated solve is a descent direction. At 512^2 a relative residual of 1e-2 took a
-# third of the CG iterations of 1e-6 and the same LM iterations and result (measured).
-_CG_RTOL = 1e-2
+# third of the CG iterations of 1e-6 and the same LM iterations and result; 0.1 (warm
+# started) half the CG iterations of 1e-2 and again the same LM iterations and result to
+# 1e-3 degrees at 256^2 and 512^2; 0.3 stopped LM early (0.55 instead of 0.43 degrees at
+# 512^2), measured.
+_CG_RTOL = 0.1
 _CG_MAXITER = 200
 # strength threshold of the multigrid's aggregation: the data term couples each pixel's
 # differences along the light's gradient direction only, so the system is anisotropic and
@@ -651,7 +772,8 @@ def _solve_damped(H, d, damp, dfloor, grad, border=None, *, rtol=_CG_RTOL,
     if A.shape[0] <= _DIRECT_MAX:
         lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                        options=dict(SymmetricMode=True))
-        solve = lu.solve
+        def solve(b, key):
+            return lu.solve(b)
     else:
         A.sort_indices()
         M = None if hierarchy is None else hierarchy.get("M")
@@ -662,14 +784,26 @@ def _solve_damped(H, d, damp, dfloor, grad, border=None, *, rtol=_CG_RTOL,
         else:
             M.refresh(A)
 
-        def solve(b):
-            return _pcg(A, b, None, M, rtol=rtol, maxiter=_CG_MAXITER)[0]
+        def solve(b, key):
+            # warm start from this level's previous solution (of the last step, or of the
+            # step rejected at a smaller damping), scaled to minimise the quadratic model
+            # along it: the model then starts <= 0 and CG keeps decreasing it, so the
+            # truncated solution stays a descent direction
+            x0 = None if hierarchy is None else hierarchy.get(key)
+            if x0 is not None:
+                den = float(x0 @ (A @ x0))
+                beta = float(b @ x0) / den if den > 0 else 0.0
+                x0 = x0 * beta if beta > 0 else None
+            y = _pcg(A, b, x0, M, rtol=rtol, maxiter=_CG_MAXITER)[0]
+            if hierarchy is not None:
+                hierarchy[key] = y
+            return y
 
-    y1 = solve(-grad)
+    y1 = solve(-grad, "y1")
     if border is None:
         return y1
     h, c, gs = border
-    y2 = solve(h)
+    y2 = solve(h, "y2")
     ds = (-gs - h @ y1) / max(c * (1 + damp) - h @ y2, 1e-300)
     return y1 - y2 * ds, ds
 
@@ -708,12 +842,16 @@ def _lm(E: _Energy, x0: np.ndarray, *, max_iter, tol, history, level, callback):
         pw, pv = E.dp
     else:
         pw, pv = np.zeros(n), np.zeros(n)
+    L = E.rim_matrix()
+    # the quadratic priors: sum pw (x - pv)^2 + |L x|^2, Hessian (half) Q, gradient Q x - pw pv
+    Q = sp.diags(pw) if L is None else (sp.diags(pw) + L.T @ L).tocsr()
 
     def evaluate(xv, s_est):
         with torch.no_grad():
             g = E.diffs(torch.as_tensor(xv, **E.T))
             r = E.residuals(g, s_est)
-        return g, float((r * r).sum()) + float((pw * (xv - pv) ** 2).sum())
+        c = float((r * r).sum()) + float((pw * (xv - pv) ** 2).sum())
+        return g, c + (0.0 if L is None else float(np.sum((L @ xv) ** 2)))
 
     s_est = None
     if E.estimate:
@@ -731,8 +869,8 @@ def _lm(E: _Energy, x0: np.ndarray, *, max_iter, tol, history, level, callback):
         else:
             H, grad = _normal_equations(E, g, s_est, G, GT)
             border = None
-        H = H + sp.diags(pw)
-        grad = grad + pw * (x - pv)
+        H = H + Q
+        grad = grad + Q @ x - pw * pv
         d = H.diagonal()
         dfloor = 1e-12 * max(float(d.mean()), 1e-300)
         accepted = False
@@ -1105,9 +1243,9 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
                        irradiance: float = 1.0, method: str | Callable = "variational",
                        boundary: Any = "mask", init: Any = "balloon",
                        depth_prior: tuple | None = None, normal_prior: tuple | None = None,
-                       smoothness: float = 1e-2, boundary_weight: float = 0.01,
-                       optimizer: str = "lm", levels: int | None = None, min_size: int = 16,
-                       max_iter: int = 100,
+                       planar_rim: float = 0.0, smoothness: float = 1e-2,
+                       boundary_weight: float = 0.01, optimizer: str = "lm",
+                       levels: int | None = None, min_size: int = 16, max_iter: int = 100,
                        tol: float = 1e-6, device: Any = None, dtype: Any = None,
                        callback: Callable | None = None) -> SfSResult:
     """Depth and normals from one image under one known distant light.
@@ -1152,6 +1290,15 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
         (their log is compared). Fixes the free constant / scale.
     normal_prior : (normals (H, W, 3), weight), optional
         Known unit normals (zero where unknown).
+    planar_rim : float
+        Weight of the prior that the occluding contour lies at one depth (a fronto-parallel
+        plane: the rim of a surface of revolution seen side on, of a relief, of an object
+        cut by a plane), 0 (the default) for none. Each rim pixel's depth is extrapolated to
+        the contour by the square-root law of occluding contours, from its distance to the
+        ``boundary`` polylines when given (else 0.5 px), and neighbouring extrapolations
+        are asked to agree. Under frontal light the image cannot tell a waist from a
+        bulge where the contour's depth is free: the classic vase's neck comes back convex
+        (6.6 degrees mean error) without it. ``"variational"`` only.
     smoothness, boundary_weight : float
         ``lambda`` and ``mu`` of the variational energy (>= 0). The boundary term asks the
         silhouette pixels' discrete normals to be perpendicular to the view, which the pixel
@@ -1214,7 +1361,7 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
         raise ValueError(f"irradiance must be finite and > 0, got {irradiance!r}")
     s_map, estimate = _check_albedo(albedo, img.shape)
     for name, val in (("smoothness", smoothness), ("boundary_weight", boundary_weight),
-                      ("tol", tol)):
+                      ("planar_rim", planar_rim), ("tol", tol)):
         if not (float(val) >= 0 and math.isfinite(float(val))):
             raise ValueError(f"{name} must be finite and >= 0, got {val!r}")
     if isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 1:
@@ -1226,6 +1373,9 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
     if isinstance(init, str) and init not in ("balloon", "flat"):
         raise ValueError(f"init must be 'balloon', 'flat' or an (H, W) depth, got {init!r}")
     bnd = _boundary_from(boundary, m)
+    if float(planar_rim) > 0 and not bnd.any():
+        raise ValueError("planar_rim needs an occluding boundary: boundary is None or touches "
+                         "no mask pixel")
     dprior = _check_prior(depth_prior, "depth_prior", img.shape, 0)
     nprior = _check_prior(normal_prior, "normal_prior", img.shape, 1)
     init_arr = None if isinstance(init, str) else np.asarray(init, dtype=np.float64)
@@ -1238,7 +1388,8 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
     level_info: list = []
     if method == "variational":
         lv_list = _pyramid(img, m, s_map, K, bnd, dprior, nprior, levels=levels,
-                           min_size=int(min_size))
+                           min_size=int(min_size), planar_rim=float(planar_rim),
+                           contour_points=_polyline_points(boundary))
         x, normals, s_est, its, ok, stopped, energy, msgs = _variational(
             lv_list, mdl, lgt, _VIEW, irr, estimate,
             init_arr if init_arr is not None else init, lam=float(smoothness),
@@ -1255,8 +1406,9 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
             raise ValueError(f"method {method!r} is orthographic: K must be None")
         if estimate:
             raise ValueError(f"method {method!r} needs a known albedo (not 'estimate')")
-        if dprior is not None or nprior is not None:
-            raise ValueError(f"method {method!r} takes no priors")
+        if dprior is not None or nprior is not None or float(planar_rim) > 0:
+            raise ValueError(f"method {method!r} takes no priors (depth_prior, normal_prior, "
+                             f"planar_rim)")
         z0 = (_balloon(m, bnd) if init == "balloon" else np.zeros(m.shape)) if init_arr is None \
             else init_arr
         if z0.shape != m.shape:

@@ -7,7 +7,9 @@
 * An ellipsoid (radii 0.35, 0.24, 0.18 of the image) with Lambert and Wolff, solved with the
   same model: a convex shape that the balloon start does not already have.
 * The classic vase (Zhang et al. 1999) under frontal light, occluding contour from the renderer:
-  without and with the silhouette's depth known (goal <= 5 degrees).
+  from the mask and contour alone (ambiguous: the waist comes back as a bulge), with the
+  planar-rim prior (the contour at one depth, true of this vase; goal <= 5 degrees, also with
+  1% noise), and with the silhouette pixels' true depth known.
 * With the real data (full preset): DiLiGenT ground-truth normals (half resolution) shaded with
   Lambert and Wolff at two lights, and the synthetic perspective bunny of Quéau's SfS toolbox.
 
@@ -80,7 +82,9 @@ def sphere(params, rng, arrays) -> dict[str, Any]:
 
 
 def vase(params, rng, arrays) -> dict[str, Any]:
-    """The classic vase under frontal light, with the renderer's occluding contour.
+    """The classic vase under frontal light, with the renderer's occluding contour and the
+    prior ``params["prior"]``: "none", "planar_rim" (the contour at one depth) or
+    "boundary_depth" (the silhouette pixels' true depth).
 
     Also how well the result and the true shape explain the image: the relative RMS of the
     image re-rendered from the result's normals, and from the normals of the true depth
@@ -92,11 +96,13 @@ def vase(params, rng, arrays) -> dict[str, Any]:
     from sfs.shape_from_shading import _boundary_pixels, _normals_of_height
 
     b = ds.render(ds.vase(tuple(params["size"])), "lambert", [0, 0, 1])
+    image = _noisy(b.images[0], params["noise"], rng)
     edge = _boundary_pixels(b.mask)
     dp = np.where(edge, b.depth, np.nan)
-    r = shape_from_shading(b.images[0], [0, 0, 1], model="lambert", mask=b.mask,
-                           boundary=b.contour,
-                           depth_prior=(dp, 1.0) if params["boundary_depth"] else None)
+    prior = params["prior"]
+    r = shape_from_shading(image, [0, 0, 1], model="lambert", mask=b.mask,
+                           boundary=b.contour, planar_rim=1.0 if prior == "planar_rim" else 0.0,
+                           depth_prior=(dp, 1.0) if prior == "boundary_depth" else None)
     inner = b.mask & ~edge
     img = b.images[0][inner]
 
@@ -199,11 +205,14 @@ def build(*, few: bool, sphere_size=(160, 60), vase_size=(160, 128), objects=(),
                                "light": "oblique", "rendered": rname, "solved": rname,
                                "method": "variational", "noise": noise, "albedo": "known"},
                               rng_keys=_IMAGE_KEYS + ("radii",)))
-    for known in (False, True):
-        cases.append(Case(f"vase/boundary_depth={known}", vase,
-                          {"scene": "vase", "size": list(vase_size), "light": "frontal",
-                           "rendered": "lambert", "solved": "lambert", "method": "variational",
-                           "noise": 0.0, "albedo": "known", "boundary_depth": known}))
+    for prior, noises in (("none", (0.0,)), ("planar_rim", (0.0,) if few else (0.0, 0.01)),
+                          ("boundary_depth", (0.0,))):
+        for noise in noises:
+            cases.append(Case(f"vase/prior={prior}/noise={noise:g}", vase,
+                              {"scene": "vase", "size": list(vase_size), "light": "frontal",
+                               "rendered": "lambert", "solved": "lambert",
+                               "method": "variational", "noise": noise, "albedo": "known",
+                               "prior": prior}, rng_keys=_IMAGE_KEYS))
     for obj in objects:
         for lname in LIGHTS:
             for rname in ("lambert",) if few else ("lambert", "wolff"):
