@@ -37,7 +37,9 @@ Methods (``SFS_METHODS``):
   - :math:`E_\text{boundary}`: on the occluding contour the normal is perpendicular to the
     viewing ray and to the contour (Ikeuchi & Horn 1981): :math:`1 - n \cdot m` there, with
     ``m`` that normal, from the mask's smoothed outward direction;
-  - optional known depth (``depth_prior``) and known normals (``normal_prior``).
+  - optional known depth (``depth_prior``), known normals (``normal_prior``), and the
+    planar-rim prior (``planar_rim``: the occluding contour at one depth, each rim pixel's
+    depth extrapolated to it by the square-root law of occluding contours).
 
   Coarse to fine over an image pyramid (2x per level), started from ``init`` at the coarsest
   level (default ``"balloon"``: the silhouette inflated as :math:`2\sqrt{u}`,
@@ -47,7 +49,8 @@ Methods (``SFS_METHODS``):
   ``G^T blockdiag(4 x 4) G``; the blocks are analytic but for the model's ``dR/dn``, which
   torch autograd takes through ``model.radiance`` (any model of :mod:`reflectance`); the
   damped system is solved by SuperLU when small, else by conjugate gradients preconditioned
-  by smoothed-aggregation multigrid to a relative residual of 1e-2 (an inexact Gauss-Newton
+  by smoothed-aggregation multigrid, warm-started from the previous step, to a relative
+  residual of 0.1 on the finest level and 1e-2 on the coarser ones (an inexact Gauss-Newton
   step, still a descent direction). ``optimizer="lbfgs"``: scipy's L-BFGS-B on the same
   energy with the autograd gradient, for comparison.
 * ``"horn"``: Horn (1990), "Height and gradient from shading", IJCV 5(1):37-75: the coupled
@@ -749,6 +752,10 @@ _DIRECT_MAX = 2_000  # unknowns up to which SuperLU beats the inexact multigrid 
 # 1e-3 degrees at 256^2 and 512^2; 0.3 stopped LM early (0.55 instead of 0.43 degrees at
 # 512^2), measured.
 _CG_RTOL = 0.1
+# the coarser levels, whose iterations are cheap, solve to 1e-2: they decide which local
+# minimum a real shape falls into (DiLiGenT bear, oblique light: 13.5 degrees with 1e-2 there,
+# 16.0 with 0.1 on every level; the six Lambert cases' mean 16.0 against 16.3, measured)
+_CG_RTOL_COARSE = 1e-2
 _CG_MAXITER = 200
 # strength threshold of the multigrid's aggregation: the data term couples each pixel's
 # differences along the light's gradient direction only, so the system is anisotropic and
@@ -828,7 +835,8 @@ def _normal_equations(E: _Energy, g, s_est, G, GT, *, with_scale=False):
     return H, grad, (hxs, float((Js * Js).sum()), float((Js * r).sum()))
 
 
-def _lm(E: _Energy, x0: np.ndarray, *, max_iter, tol, history, level, callback):
+def _lm(E: _Energy, x0: np.ndarray, *, max_iter, tol, history, level, callback,
+        rtol=_CG_RTOL):
     """Levenberg-Marquardt on ``sum r(G x)^2 (+ prior)``: per-pixel Jacobians (analytic but
     for the model's ``dR/dn``), the normal equations ``G^T blockdiag(J^T J) G`` assembled
     sparse and solved by :func:`_solve_damped`, Marquardt's diagonal damping."""
@@ -875,7 +883,8 @@ def _lm(E: _Energy, x0: np.ndarray, *, max_iter, tol, history, level, callback):
         dfloor = 1e-12 * max(float(d.mean()), 1e-300)
         accepted = False
         for _ in range(12):
-            out = _solve_damped(H, d, damp, dfloor, grad, border, hierarchy=hierarchy)
+            out = _solve_damped(H, d, damp, dfloor, grad, border, rtol=rtol,
+                                hierarchy=hierarchy)
             step, s_new = (out, s_est) if border is None else (out[0], s_est + out[1])
             x_new = x + step
             g_new, cost_new = evaluate(x_new, s_new)
@@ -900,7 +909,8 @@ def _lm(E: _Energy, x0: np.ndarray, *, max_iter, tol, history, level, callback):
     return x, its, ok, msg, s_est
 
 
-def _lbfgs(E: _Energy, x0: np.ndarray, *, max_iter, tol, history, level, callback):
+def _lbfgs(E: _Energy, x0: np.ndarray, *, max_iter, tol, history, level, callback,
+           rtol=None):
     """L-BFGS-B (scipy) on the same energy, the gradient by torch autograd."""
     import torch
     from scipy.optimize import minimize
@@ -1004,7 +1014,9 @@ def _variational_levels(levels, model, light, view, irradiance, estimate, init, 
         t_level = time.perf_counter()
         try:
             x, its, ok, msg, s_t = solve(E, x, max_iter=max_iter, tol=tol, history=history,
-                                         level=li, callback=callback)
+                                         level=li, callback=callback,
+                                         rtol=_CG_RTOL if li == len(stages) - 1 else
+                                         _CG_RTOL_COARSE)
         except StopIteration:
             stopped = True
             its, ok, msg, s_t = len(history) - n_hist, False, "stopped by the callback", s_est
