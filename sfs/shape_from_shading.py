@@ -659,10 +659,15 @@ class _Energy:
             den = (self.wd * R * R).sum()
             return float((self.wd * R * self.I).sum() / den.clamp_min(1e-300))
 
-    def _linear_rows(self, nrm, mean, targets=True):
+    # the smoothness term's two differences of one-sided normals, (u+, v+) - (u-, v-) and
+    # (u+, v-) - (u-, v+), as coefficients on the five normals
+    _SMOOTH = ((1, 0, 0, -1, 0), (0, 1, -1, 0, 0))
+
+    def _linear_rows(self, smooth, mean, targets=True):
         """The smoothness, occluding-boundary and normal-prior residuals, linear in the
-        normals: with ``targets`` the residuals of normals (N, 4, 3) and (N, 3); without,
-        the same linear map applied to their derivatives (N, 4, 3, 4) and (N, 3, 4)."""
+        normals: with ``targets`` the residuals of the two smoothness differences of normals
+        (each (N, 3), :attr:`_SMOOTH`) and the central normal (N, 3); without, the same linear
+        map applied to their derivatives (N, 3, 4)."""
         torch = self.torch
 
         def w(t):  # a per-pixel weight (N, 1) broadcast to derivatives
@@ -671,7 +676,7 @@ class _Energy:
         parts = []
         if self.lam > 0:
             c = math.sqrt(self.lam / self.n)
-            parts += [c * (nrm[:, 0] - nrm[:, 3]), c * (nrm[:, 1] - nrm[:, 2])]
+            parts += [c * smooth[0], c * smooth[1]]
         if self.mu > 0 and self.has_b:
             c = math.sqrt(self.mu / (2 * self.n))
             parts.append(c * w(self.wb) * (mean - self.nb if targets else mean))
@@ -691,7 +696,23 @@ class _Energy:
         if s_est is not None:
             R = s_est * R
         data = self.wd * (R - self.I) / math.sqrt(self.nd * self.scale2)
-        return self.torch.cat([data] + self._linear_rows(nrm, mean), -1)
+        return self.torch.cat([data] + self._linear_rows(self._smooth(nrm), mean), -1)
+
+    def _smooth(self, nrm):
+        """The smoothness differences of the one-sided normals (N, 4, 3)."""
+        return [sum(c * nrm[:, k] for k, c in enumerate(row) if c) for row in self._SMOOTH]
+
+    def _d_combination(self, du, dv, coef):
+        """``sum_k coef_k dn_k/dg`` (N, 3, 4) from the normals' derivatives in their (u, v)
+        differences ``du``, ``dv`` (N, 5, 3): column ``j`` (slot of g) gathers the normals whose
+        differences use that slot, without forming every normal's (N, 3, 4) derivative."""
+        cols = []
+        for j in range(4):
+            terms = [(c * e[k][j], d[:, k]) for k, c in enumerate(coef) if c
+                     for e, d in ((self._EU, du), (self._EV, dv)) if e[k][j]]
+            cols.append(sum(wt * t for wt, t in terms) if terms else
+                        self.torch.zeros_like(du[:, 0]))
+        return self.torch.stack(cols, -1)
 
     def jacobian(self, g, s_est=None):
         """The residuals (N, R), their per-pixel Jacobian ``dr/dg`` (N, R, 4) and the
@@ -705,7 +726,8 @@ class _Energy:
         n = a / na
         du = (au - n * (n * au).sum(-1, keepdim=True)) / na  # (N, 5, 3)
         dv = (av - n * (n * av).sum(-1, keepdim=True)) / na
-        dn = du[..., None] * self.EU[:, None, :] + dv[..., None] * self.EV[:, None, :]  # (N,5,3,4)
+        dmean = self._d_combination(du, dv, (0, 0, 0, 0, 1))  # (N, 3, 4)
+        dsmooth = [self._d_combination(du, dv, row) for row in self._SMOOTH]
         mean = n[:, 4].clone().requires_grad_(True)
         with torch.enable_grad():
             R = self.radiance(mean)
@@ -713,9 +735,10 @@ class _Energy:
         R = R.detach()[:, None]
         s = 1.0 if s_est is None else float(s_est)
         cd = self.wd / math.sqrt(self.nd * self.scale2)  # (N, 1)
-        r = torch.cat([cd * (s * R - self.I)] + self._linear_rows(n[:, :4], n[:, 4]), -1)
-        Jd = (cd * s)[..., None] * torch.einsum("nk,nkc->nc", dR, dn[:, 4])[:, None, :]
-        J = torch.cat([Jd] + self._linear_rows(dn[:, :4], dn[:, 4], targets=False), 1)
+        r = torch.cat([cd * (s * R - self.I)] + self._linear_rows(self._smooth(n[:, :4]),
+                                                                  n[:, 4]), -1)
+        Jd = (cd * s)[..., None] * torch.einsum("nk,nkc->nc", dR, dmean)[:, None, :]
+        J = torch.cat([Jd] + self._linear_rows(dsmooth, dmean, targets=False), 1)
         Js = torch.zeros_like(r)
         Js[:, :1] = cd * R
         return r, J, Js
