@@ -238,22 +238,36 @@ def _polyline_points(boundary: Any) -> np.ndarray | None:
     return np.concatenate(out)
 
 
-def _rim_distance(rim: np.ndarray, pts: np.ndarray | None, factor: int) -> np.ndarray:
-    """Per rim pixel of a level (``rim``, bool), the distance of its centre to the occluding
-    contour in that level's pixels: to the polylines' points ``pts`` (finest-level x, y) when
-    given, else 0.5 (a contour crossing between a mask pixel and its outer neighbour at a
-    uniformly distributed place). NaN off the rim."""
-    out = np.full(rim.shape, np.nan)
-    ri, rj = np.nonzero(rim)
-    if pts is None:
-        out[ri, rj] = 0.5
-        return out
+def _rim_distance(rim: np.ndarray, mask: np.ndarray, pts: np.ndarray, factor: int
+                  ) -> np.ndarray:
+    """Signed distance of pixel centres to the occluding contour, in the level's pixels, for
+    the rim pixels of a level (``rim``, bool) and their 8-neighbours in ``mask``: positive
+    inside (the nearest contour point lies outward, along the mask's outward direction),
+    negative for centres beyond it (coarse levels' masks hold some). ``pts``: the contour's
+    points (finest-level x, y). NaN elsewhere."""
     from scipy.spatial import cKDTree
 
+    out = np.full(rim.shape, np.nan)
+    band = ndi.binary_dilation(rim, np.ones((3, 3), bool)) & mask
+    ri, rj = np.nonzero(band)
     off = (factor - 1) / 2.0  # a level pixel's centre in finest-level coordinates
-    d, _ = cKDTree(pts).query(np.stack([factor * rj + off, factor * ri + off], -1))
-    out[ri, rj] = d / factor
+    d, k = cKDTree(pts).query(np.stack([factor * rj + off, factor * ri + off], -1))
+    mx, my = _outward(mask)
+    to = (pts[k] - off) / factor - np.stack([rj, ri], -1)  # centre -> contour, (x, y = row)
+    sign = np.where(to[:, 0] * mx[ri, rj] - to[:, 1] * my[ri, rj] >= 0, 1.0, -1.0)
+    out[ri, rj] = sign * d / factor
     return out
+
+
+def _mask_contour_points(mask: np.ndarray) -> np.ndarray:
+    """Sub-pixel contour points (x, y) from a mask alone: the 0.5 level line of the mask
+    smoothed with a Gaussian of 1 px (scikit-image's marching squares), which for a mask of
+    pixel centres inside the silhouette runs midway between its inside and outside pixels."""
+    from skimage.measure import find_contours
+
+    sm = ndi.gaussian_filter(mask.astype(np.float64), 1.0, mode="nearest")
+    lines = [c[:, ::-1] for c in find_contours(sm, 0.5)]  # (row, col) -> (x, y)
+    return _polyline_points(lines) if lines else np.zeros((0, 2))
 
 
 def _boundary_from(boundary: Any, mask: np.ndarray) -> np.ndarray:
@@ -385,12 +399,12 @@ class _Level:
 
 def _pyramid(image, mask, s, K, boundary, depth_prior, normal_prior, *, levels, min_size,
              planar_rim=0.0, contour_points=None):
-    def rim(b, factor):
-        return (planar_rim, _rim_distance(b, contour_points, factor)) if planar_rim > 0 \
+    def rim(b, m, factor):
+        return (planar_rim, _rim_distance(b, m, contour_points, factor)) if planar_rim > 0 \
             else None
 
     out = [_Level(image, mask, s, K, boundary, 1, depth_prior, normal_prior,
-                  rim(boundary, 1))]
+                  rim(boundary, mask, 1))]
     while levels is None or len(out) < levels:
         lv = out[-1]
         ii, jj = np.nonzero(lv.mask)
@@ -423,7 +437,7 @@ def _pyramid(image, mask, s, K, boundary, depth_prior, normal_prior, *, levels, 
             v2 = np.where(nrm > 0.5, v2 / np.where(nrm > 0, nrm, 1), 0.0)
             np2 = (v2, wgt)
         out.append(_Level(img2, m2, s2, _K_down2(lv.K), b2, lv.factor * 2, dp2, np2,
-                          rim(b2, lv.factor * 2)))
+                          rim(b2, m2, lv.factor * 2)))
     return out[::-1]
 
 
@@ -434,15 +448,16 @@ def _rim_operator(m, rim, mx, my, weight, dist):
     Near a smooth occluding contour the surface's cross-section along the contour's normal
     is a parabola on its side, so the depth rises as the square root of the distance ``s``
     to the contour: :math:`z = z_c + a \sqrt{s}`. Each rim pixel ``p`` (its centre at
-    ``s_p``, from ``dist``) and its inner neighbour ``q`` along the inward normal (at
-    ``s_q = s_p + `` the step's projection on it) give the contour's depth beside them,
-    linear in the unknowns:
-    :math:`z_c = (1 + \alpha) z_p - \alpha z_q`, :math:`\alpha = \sqrt{s_p} / (\sqrt{s_q} -
-    \sqrt{s_p})`; the residuals are the differences of ``z_c`` between rim pixels that are
-    8-neighbours, each weighted ``sqrt(weight / n)`` (the free constant of the depth stays
-    free). Orthographic heights or perspective log depths alike (a fronto-parallel plane).
-    ``m`` the level's mask; ``rim``, ``mx``, ``my`` per mask pixel (the occluding pixels and
-    the outward direction, x right, y up); returns ``(idx (R, 4), coef (R, 4))`` or None."""
+    ``s_p`` from the contour, ``dist``, a centre beyond it taken as on it) and its inner
+    neighbour ``q`` along the inward normal (at ``s_q``, from ``dist`` too, or ``s_p`` plus
+    the step's projection on the normal) give the contour's depth beside them, linear in the
+    unknowns: :math:`z_c = (1 + \alpha) z_p - \alpha z_q`,
+    :math:`\alpha = \sqrt{s_p} / (\sqrt{s_q} - \sqrt{s_p})`; the residuals are the
+    differences of ``z_c`` between rim pixels that are 8-neighbours, each weighted
+    ``sqrt(weight / n)`` (the free constant of the depth stays free; so does the depth of each
+    separate piece of the rim against the others). Orthographic heights in pixels. ``m`` the
+    level's mask; ``rim``, ``mx``, ``my`` per mask pixel (the occluding pixels and the outward
+    direction, x right, y up); returns ``(idx (R, 4), coef (R, 4))`` or None."""
     h, w = m.shape
     n = int(m.sum())
     idx = -np.ones((h, w), dtype=np.int64)
@@ -472,8 +487,11 @@ def _rim_operator(m, rim, mx, my, weight, dist):
             q = np.where(better, k, q)
             step = np.where(better, proj, step)
     sp_ = np.maximum(dist[pi, pj], 1e-3)
+    qk = np.where(q >= 0, q, 0)
+    dq = dist[ii[qk], jj[qk]]
+    sq = np.where(np.isfinite(dq) & (dq > sp_ + 0.25 * step), dq, sp_ + step)
     good = (q >= 0) & (best > 0.5) & np.isfinite(sp_)
-    a = np.sqrt(sp_) / (np.sqrt(sp_ + step) - np.sqrt(sp_) + 1e-300)
+    a = np.sqrt(sp_) / (np.sqrt(sq) - np.sqrt(sp_) + 1e-300)
     # pairs of rim pixels that are 8-neighbours (each once)
     slot = -np.ones((h, w), dtype=np.int64)
     slot[pi[good], pj[good]] = np.nonzero(good)[0]
@@ -834,7 +852,15 @@ def _solve_damped(H, d, damp, dfloor, grad, border=None, *, rtol=_CG_RTOL,
         return y1
     h, c, gs = border
     y2 = solve(h, "y2")
-    ds = (-gs - h @ y1) / max(c * (1 + damp) - h @ y2, 1e-300)
+    Ay2 = A @ y2
+    # the scale step minimises the bordered quadratic model along (y1 - t y2, t): the
+    # curvature there, y2.A.y2 - 2 h.y2 + c (1 + damp), is the positive definite bordered
+    # matrix's along (-y2, 1), > 0 however inexact y1 and y2 are (the textbook Schur
+    # complement c (1 + damp) - h.y2 is not: inexact CG made it <= 0, the step diverge), and
+    # the model there is at most its value at (y1, 0), a descent; exact solves give the Schur
+    # complement's step
+    curv = c * (1 + damp) - 2.0 * (h @ y2) + y2 @ Ay2
+    ds = (grad @ y2 + y1 @ Ay2 - gs - h @ y1) / max(curv, 1e-300)
     return y1 - y2 * ds, ds
 
 
@@ -1329,11 +1355,13 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
         Weight of the prior that the occluding contour lies at one depth (a fronto-parallel
         plane: the rim of a surface of revolution seen side on, of a relief, of an object
         cut by a plane), 0 (the default) for none. Each rim pixel's depth is extrapolated to
-        the contour by the square-root law of occluding contours, from its distance to the
-        ``boundary`` polylines when given (else 0.5 px), and neighbouring extrapolations
-        are asked to agree. Under frontal light the image cannot tell a waist from a
-        bulge where the contour's depth is free: the classic vase's neck comes back convex
-        (6.6 degrees mean error) without it. ``"variational"`` only.
+        the contour by the square-root law of occluding contours, from its centre's distance
+        to the ``boundary`` polylines when given, else to the 0.5 level line of the mask
+        smoothed by 1 px, and neighbouring extrapolations are asked to agree (within each
+        connected piece of the rim). Under frontal light the image cannot tell a waist from
+        a bulge where the contour's depth is free: the classic vase's neck comes back convex
+        (6.6 degrees mean error) without it, 1.8 with it. ``"variational"`` and orthographic
+        only.
     smoothness, boundary_weight : float
         ``lambda`` and ``mu`` of the variational energy (>= 0). The boundary term asks the
         silhouette pixels' discrete normals to be perpendicular to the view, which the pixel
@@ -1407,10 +1435,28 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
         raise ValueError(f"optimizer must be one of {tuple(_OPTIMIZERS)}, got {optimizer!r}")
     if isinstance(init, str) and init not in ("balloon", "flat"):
         raise ValueError(f"init must be 'balloon', 'flat' or an (H, W) depth, got {init!r}")
+    if not (boundary is None or boundary is False or isinstance(boundary, (str, np.ndarray))):
+        try:
+            boundary = list(boundary)  # polylines: read once (an iterator is used twice)
+        except TypeError:
+            raise ValueError("boundary polylines must be a list of (N, 2) arrays of (x, y)") \
+                from None
     bnd = _boundary_from(boundary, m)
-    if float(planar_rim) > 0 and not bnd.any():
-        raise ValueError("planar_rim needs an occluding boundary: boundary is None or touches "
-                         "no mask pixel")
+    contour_points = None
+    if float(planar_rim) > 0:
+        if K is not None:
+            # on log depths (rows scaled by the focal length) a weak-perspective vase came
+            # back erratic: 8.9, 11.9 and 17.6 degrees for weights 0.01, 0.1 and 1 (measured)
+            raise ValueError("planar_rim is orthographic only: K must be None")
+        contour_points = _polyline_points(boundary)
+        if contour_points is None:
+            contour_points = _mask_contour_points(m)
+        if not bnd.any() or contour_points.size == 0 or _rim_operator(
+                m, bnd[m], *(c[m] for c in _outward(m)), 1.0,
+                _rim_distance(bnd, m, contour_points, 1)) is None:
+            raise ValueError("planar_rim needs an occluding boundary of at least two "
+                             "neighbouring mask pixels (boundary is None, touches no mask "
+                             "pixel, or has no two rim pixels side by side)")
     dprior = _check_prior(depth_prior, "depth_prior", img.shape, 0)
     nprior = _check_prior(normal_prior, "normal_prior", img.shape, 1)
     init_arr = None if isinstance(init, str) else np.asarray(init, dtype=np.float64)
@@ -1424,7 +1470,7 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
     if method == "variational":
         lv_list = _pyramid(img, m, s_map, K, bnd, dprior, nprior, levels=levels,
                            min_size=int(min_size), planar_rim=float(planar_rim),
-                           contour_points=_polyline_points(boundary))
+                           contour_points=contour_points)
         x, normals, s_est, its, ok, stopped, energy, msgs = _variational(
             lv_list, mdl, lgt, _VIEW, irr, estimate,
             init_arr if init_arr is not None else init, lam=float(smoothness),

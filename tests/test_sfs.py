@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 import torch
 
 import datasets_synth as ds
@@ -20,6 +21,7 @@ from sfs.shape_from_shading import (
     _boundary_from,
     _boundary_pixels,
     _Energy,
+    _mask_contour_points,
     _normal_equations,
     _polyline_points,
     _pyramid,
@@ -142,7 +144,6 @@ def test_damped_step_direct_and_multigrid_cg_agree(monkeypatch):
     # SuperLU (small systems) and smoothed-aggregation CG (large ones) solve the same SPD
     # system, with and without the albedo border eliminated by its Schur complement; the
     # system is a Gauss-Newton-like one: a masked grid Laplacian plus a data diagonal
-    import scipy.sparse as sp
 
     yy, xx = np.mgrid[:48, :48]
     m = (yy - 23.5) ** 2 + (xx - 23.5) ** 2 < 20 ** 2
@@ -197,6 +198,44 @@ def test_damped_step_direct_and_multigrid_cg_agree(monkeypatch):
         hier = {"y1": start}
         check(_solve_damped(H, d, 1e-3, 1e-9, grad, hierarchy=hier))
         assert hier["y1"] is not start  # the new solution is kept for the next step
+
+
+def test_bordered_step_descends_from_inexact_warm_solves(monkeypatch):
+    """The albedo scale's bordered step from inexact, warm-started solves: on a bordered
+    matrix that is barely positive definite (the true Schur complement 1e-8..1e-2 of c) the
+    step must still lower the whole bordered quadratic model. The textbook elimination, with
+    the Schur complement c - h.y2 from an inexact y2, raised the model in some of these trials
+    (the solver then diverged on Quéau's bunny with the albedo estimated); the exact solves'
+    step must be the Schur complement's."""
+    import scipy.sparse.linalg as spla
+
+    monkeypatch.setattr(sys.modules["sfs.shape_from_shading"], "_DIRECT_MAX", 0)
+    rng = np.random.default_rng(0)
+    k = 40
+    T = sp.diags([-np.ones(k - 1), 2 * np.ones(k), -np.ones(k - 1)], [-1, 0, 1])
+    H = (sp.kronsum(T, T) + sp.diags(1e-3 + rng.random(k * k) ** 4)).tocsr()
+    n, damp, dfloor = H.shape[0], 1e-3, 1e-9
+    d = H.diagonal()
+    A = (H + sp.diags(damp * (d + dfloor))).tocsc()
+    lu = spla.splu(A)
+    for trial in range(20):
+        grad, h = rng.standard_normal(n), rng.standard_normal(n)
+        hAh = h @ lu.solve(h)
+        c = hAh * (1 + 10 ** rng.uniform(-8, -2)) / (1 + damp)
+        gs = float(rng.standard_normal())
+        Ab = sp.bmat([[A, h[:, None]], [h[None, :], np.array([[c * (1 + damp)]])]]).tocsr()
+        gb = np.r_[grad, gs]
+        # warm starts: the solutions of a perturbed system (the previous LM step's)
+        hier = {"y1": lu.solve(-(grad + 0.1 * rng.standard_normal(n))),
+                "y2": lu.solve(h + 0.1 * rng.standard_normal(n))}
+        y, ds = _solve_damped(H, d, damp, dfloor, grad, (h, c, gs), rtol=0.1, hierarchy=hier)
+        z = np.r_[y, ds]
+        assert np.isfinite(z).all() and gb @ z + 0.5 * z @ (Ab @ z) < 0
+        if trial < 3:
+            y, ds = _solve_damped(H, d, damp, dfloor, grad, (h, c, gs), rtol=1e-12)
+            exact = spla.spsolve(Ab.tocsc(), -gb)
+            np.testing.assert_allclose(np.r_[y, ds], exact, rtol=1e-5,
+                                       atol=1e-8 * np.abs(exact).max())
 
 
 @pytest.fixture(scope="module")
@@ -276,26 +315,28 @@ def test_vase_planar_rim():
     """The classic vase under frontal light from its mask and occluding contour: without a
     prior on the contour's depth the image cannot tell its waist from a bulge (measured 6.6
     degrees); with the planar-rim prior (true of this vase, whose rim lies in z = 0) <= 5
-    (measured 1.8), also from the rim pixels alone (no sub-pixel contour: 0.5 px assumed,
-    measured 3.1)."""
+    (measured 1.8; contour polylines given as an iterator work too), also from the rim pixels
+    alone, the contour then taken from the mask (measured 2.8)."""
     b = ds.render(ds.vase((160, 128)), "lambert", [0, 0, 1])
     free = shape_from_shading(b.images[0], [0, 0, 1], model="lambert", mask=b.mask,
                               boundary=b.contour)
     rim = shape_from_shading(b.images[0], [0, 0, 1], model="lambert", mask=b.mask,
-                             boundary=b.contour, planar_rim=1.0)
+                             boundary=iter(b.contour), planar_rim=1.0)
     pixels = shape_from_shading(b.images[0], [0, 0, 1], model="lambert", mask=b.mask,
                                 boundary=_boundary_from(b.contour, b.mask), planar_rim=1.0)
     assert _mean_err(free, b) > 5.0
     assert rim.success and _mean_err(rim, b) <= 2.5
-    assert pixels.success and _mean_err(pixels, b) <= 5.0
+    assert pixels.success and _mean_err(pixels, b) <= 4.0
 
 
 def test_planar_rim_operator():
     """The rim residuals vanish on constants (the depth's free constant stays free), are what
     the energy adds, and nearly vanish on a true occluding contour: a sphere's depth sampled
-    at its pixels, rim distances from its contour (the square-root law; 0.5 px assumed instead:
-    several times larger)."""
-    b = ds.render(ds.sphere((96, 96), 36), "lambert", OBLIQUE)
+    at its pixels (the square-root law), with the rim distances from its contour or from the
+    mask's smoothed level line; the signed distances on every pyramid level are the circle's
+    (coarse masks hold centres beyond the contour: negative)."""
+    R, c0 = 36.0, 47.5
+    b = ds.render(ds.sphere((96, 96), R), "lambert", OBLIQUE)
     m = b.mask
     bnd = _boundary_from(b.contour, m)
     z = b.depth[m]
@@ -306,18 +347,30 @@ def test_planar_rim_operator():
         return E, float(E.energy(torch.as_tensor(z))[0])
 
     spread = {}
-    for name, pts in (("contour", _polyline_points(b.contour)), ("half pixel", None)):
-        lv = _pyramid(b.images[0], m, None, None, bnd, None, None, levels=1, min_size=8,
-                      planar_rim=1.0, contour_points=pts)[0]
+    for name, pts in (("contour", _polyline_points(b.contour)),
+                      ("mask", _mask_contour_points(m))):
+        levels = _pyramid(b.images[0], m, None, None, bnd, None, None, levels=4, min_size=4,
+                          planar_rim=1.0, contour_points=pts)
+        lv = levels[-1]
         E, e = energy(lv)
         L = E.rim_matrix()
         assert L.shape[0] > 100 and np.abs(L @ np.ones(E.n)).max() < 1e-12
+        spread[name] = np.abs(L @ z).max() * math.sqrt(E.n)  # px between neighbours' rims
+        if name == "contour":
+            outside = 0
+            for lvl in levels:
+                f = lvl.factor
+                ii, jj = np.nonzero(np.isfinite(lvl.rim[1]))
+                exact = (R - np.hypot(f * jj + (f - 1) / 2 - c0, f * ii + (f - 1) / 2 - c0)) / f
+                np.testing.assert_allclose(lvl.rim[1][ii, jj], exact, atol=0.01)
+                outside += int((exact < 0).sum())
+            assert outside > 10
         lv.rim = None
         assert e - energy(lv)[1] == pytest.approx(float(np.sum((L @ z) ** 2)), rel=1e-9)
-        spread[name] = np.abs(L @ z).max() * math.sqrt(E.n)  # px between neighbours' rims
     # the sphere's rim (depth 0) seen from pixels 0-1 px inside it, at depths up to 8.5 px
-    assert spread["contour"] < 0.5
-    assert spread["half pixel"] > 3 * spread["contour"]
+    # (measured 0.22 px from the contour, 3.6 from the mask's level line, 9.6 taking every
+    # rim centre 0.5 px inside)
+    assert spread["contour"] < 0.5 and spread["mask"] < 5.0
 
 
 def test_vase_with_known_boundary_depth():
@@ -437,6 +490,8 @@ def test_a_callable_method():
      "planar_rim needs an occluding boundary"),
     (dict(planar_rim=1.0, mask=np.pad(np.ones((4, 4), bool), 1), method="horn"),
      "takes no priors"),
+    (dict(planar_rim=1.0, mask=np.pad(np.ones((4, 4), bool), 1),
+          K=np.array([[50.0, 0, 2.5], [0, 50.0, 2.5], [0, 0, 1]])), "orthographic only"),
 ])
 def test_bad_input(kwargs, match):
     args = dict(image=np.full((6, 6), 0.2), light=[0, 0, 1], mask=np.ones((6, 6), bool))
