@@ -238,13 +238,13 @@ def _polyline_points(boundary: Any) -> np.ndarray | None:
     return np.concatenate(out)
 
 
-def _rim_distance(rim: np.ndarray, mask: np.ndarray, pts: np.ndarray, factor: int
-                  ) -> np.ndarray:
+def _rim_distance(rim: np.ndarray, mask: np.ndarray, pts: np.ndarray, factor: int,
+                  mx: np.ndarray, my: np.ndarray) -> np.ndarray:
     """Signed distance of pixel centres to the occluding contour, in the level's pixels, for
     the rim pixels of a level (``rim``, bool) and their 8-neighbours in ``mask``: positive
-    inside (the nearest contour point lies outward, along the mask's outward direction),
-    negative for centres beyond it (coarse levels' masks hold some). ``pts``: the contour's
-    points (finest-level x, y). NaN elsewhere."""
+    inside (the nearest contour point lies outward, along the mask's outward direction
+    ``mx``, ``my`` of :func:`_outward`), negative for centres beyond it (coarse levels' masks
+    hold some). ``pts``: the contour's points (finest-level x, y). NaN elsewhere."""
     from scipy.spatial import cKDTree
 
     out = np.full(rim.shape, np.nan)
@@ -252,7 +252,6 @@ def _rim_distance(rim: np.ndarray, mask: np.ndarray, pts: np.ndarray, factor: in
     ri, rj = np.nonzero(band)
     off = (factor - 1) / 2.0  # a level pixel's centre in finest-level coordinates
     d, k = cKDTree(pts).query(np.stack([factor * rj + off, factor * ri + off], -1))
-    mx, my = _outward(mask)
     to = (pts[k] - off) / factor - np.stack([rj, ri], -1)  # centre -> contour, (x, y = row)
     sign = np.where(to[:, 0] * mx[ri, rj] - to[:, 1] * my[ri, rj] >= 0, 1.0, -1.0)
     out[ri, rj] = sign * d / factor
@@ -394,14 +393,17 @@ class _Level:
     factor: int  # fine pixels per coarse pixel (1 on the finest level)
     depth_prior: tuple | None = None
     normal_prior: tuple | None = None
-    rim: tuple | None = None  # (weight, distance of each rim pixel to the contour (H, W))
+    rim: tuple | None = None  # the planar-rim residuals (idx, coef) of _rim_operator
 
 
 def _pyramid(image, mask, s, K, boundary, depth_prior, normal_prior, *, levels, min_size,
              planar_rim=0.0, contour_points=None):
     def rim(b, m, factor):
-        return (planar_rim, _rim_distance(b, m, contour_points, factor)) if planar_rim > 0 \
-            else None
+        if planar_rim <= 0:
+            return None
+        mx, my = _outward(m)
+        dist = _rim_distance(b, m, contour_points, factor, mx, my)
+        return _rim_operator(m, b[m], mx[m], my[m], planar_rim, dist)
 
     out = [_Level(image, mask, s, K, boundary, 1, depth_prior, normal_prior,
                   rim(boundary, mask, 1))]
@@ -605,7 +607,7 @@ class _Energy:
         self.wb = torch.as_tensor(wb, **T)[:, None]
         self.has_b = bool(wb.any())
         # priors
-        self.rim = None if lv.rim is None else _rim_operator(m, b, mx, my, *lv.rim)
+        self.rim = lv.rim
         self.dp = None
         self.np_w = None
         if lv.depth_prior is not None:
@@ -1299,6 +1301,10 @@ def _normals_of_height(z: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- front door
+_NO_RIM = ("planar_rim needs an occluding boundary of at least two neighbouring mask pixels "
+           "(boundary is None, touches no mask pixel, or has no two rim pixels side by side)")
+
+
 def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: Any = None,
                        view: Any = _VIEW, K: Any = None, albedo: Any = None,
                        irradiance: float = 1.0, method: str | Callable = "variational",
@@ -1451,12 +1457,8 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
         contour_points = _polyline_points(boundary)
         if contour_points is None:
             contour_points = _mask_contour_points(m)
-        if not bnd.any() or contour_points.size == 0 or _rim_operator(
-                m, bnd[m], *(c[m] for c in _outward(m)), 1.0,
-                _rim_distance(bnd, m, contour_points, 1)) is None:
-            raise ValueError("planar_rim needs an occluding boundary of at least two "
-                             "neighbouring mask pixels (boundary is None, touches no mask "
-                             "pixel, or has no two rim pixels side by side)")
+        if not bnd.any() or contour_points.size == 0:
+            raise ValueError(_NO_RIM)
     dprior = _check_prior(depth_prior, "depth_prior", img.shape, 0)
     nprior = _check_prior(normal_prior, "normal_prior", img.shape, 1)
     init_arr = None if isinstance(init, str) else np.asarray(init, dtype=np.float64)
@@ -1471,6 +1473,8 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
         lv_list = _pyramid(img, m, s_map, K, bnd, dprior, nprior, levels=levels,
                            min_size=int(min_size), planar_rim=float(planar_rim),
                            contour_points=contour_points)
+        if float(planar_rim) > 0 and lv_list[-1].rim is None:
+            raise ValueError(_NO_RIM)
         x, normals, s_est, its, ok, stopped, energy, msgs = _variational(
             lv_list, mdl, lgt, _VIEW, irr, estimate,
             init_arr if init_arr is not None else init, lam=float(smoothness),

@@ -23,8 +23,10 @@ from sfs.shape_from_shading import (
     _Energy,
     _mask_contour_points,
     _normal_equations,
+    _outward,
     _polyline_points,
     _pyramid,
+    _rim_distance,
     _solve_damped,
 )
 
@@ -360,9 +362,10 @@ def test_planar_rim_operator():
             outside = 0
             for lvl in levels:
                 f = lvl.factor
-                ii, jj = np.nonzero(np.isfinite(lvl.rim[1]))
+                dist = _rim_distance(lvl.boundary, lvl.mask, pts, f, *_outward(lvl.mask))
+                ii, jj = np.nonzero(np.isfinite(dist))
                 exact = (R - np.hypot(f * jj + (f - 1) / 2 - c0, f * ii + (f - 1) / 2 - c0)) / f
-                np.testing.assert_allclose(lvl.rim[1][ii, jj], exact, atol=0.01)
+                np.testing.assert_allclose(dist[ii, jj], exact, atol=0.01)
                 outside += int((exact < 0).sum())
             assert outside > 10
         lv.rim = None
