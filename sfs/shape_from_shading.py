@@ -617,6 +617,11 @@ class _Energy:
             if lv.K is not None:
                 ok &= v > 0
                 v = np.where(ok, np.log(np.where(ok, v, 1.0)), 0.0)
+                # a log-depth error times the focal length is a depth error in pixels at the
+                # object's distance: the weight then means what it means for orthographic
+                # heights (unscaled, a weak-perspective vase's known silhouette depth moved
+                # nothing at weight 1: 11.8 degrees against 1.8 orthographic; measured)
+                wgt = wgt * float(lv.K[0, 0] * lv.K[1, 1])
             self.dp = (np.where(ok, wgt / n, 0.0), np.where(ok, v, 0.0))
         if lv.normal_prior is not None:
             v, wgt = lv.normal_prior
@@ -1061,6 +1066,11 @@ def _variational_levels(levels, model, light, view, irradiance, estimate, init, 
         else:
             x0g = _up2(x_grid, stages[li - 1][0].mask, m.shape) * (2.0 if lv.K is None else 1.0)
         x = x0g[m].astype(np.float64)
+        if x_grid is None and E.dp is not None and not isinstance(init, np.ndarray):
+            # the start's free constant (a height offset, or the log of a perspective scale)
+            # from the known depths: else a strong prior drags its pixels alone to them
+            w_, v_ = E.dp
+            x += float(np.mean((v_ - x)[w_ > 0])) if (w_ > 0).any() else 0.0
         n_hist = len(history)
         t_level = time.perf_counter()
         try:
@@ -1354,7 +1364,9 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
         or perspective depth (any scale).
     depth_prior : (depth (H, W), weight), optional
         Known depth (NaN where unknown); orthographic heights in pixels, perspective depths
-        (their log is compared). Fixes the free constant / scale.
+        (their log is compared, the weight scaled by the focal length squared so that it
+        weighs a depth error in pixels at the object's distance, as for orthographic
+        heights). Fixes the free constant / scale, which the start takes from it.
     normal_prior : (normals (H, W, 3), weight), optional
         Known unit normals (zero where unknown).
     planar_rim : float

@@ -387,6 +387,22 @@ def test_vase_with_known_boundary_depth():
     assert _mean_err(res, b) <= 5.0
 
 
+def test_perspective_depth_prior():
+    """Known depth under a weak-perspective camera weighs as it does orthographically: the
+    vase with its silhouette's depth known comes back as well as the orthographic one, at
+    absolute scale, for weights over four decades (measured 1.8 degrees; with the log-depth
+    error unscaled and the start's scale not taken from the prior: 11.8 at weight 1, 76 and
+    not converged at 1000)."""
+    K = np.array([[4000.0, 0, 63.5], [0, 4000.0, 79.5], [0, 0, 1]])
+    b = ds.render(ds.vase((160, 128)), "lambert", [0, 0, 1], camera=K)
+    dp = np.where(_boundary_pixels(b.mask), b.depth, np.nan)
+    for w in (0.01, 100.0):
+        res = shape_from_shading(b.images[0], [0, 0, 1], model="lambert", mask=b.mask, K=K,
+                                 boundary=b.contour, depth_prior=(dp, w))
+        assert res.success and _mean_err(res, b) <= 2.5
+        assert np.median(res.depth[b.mask] / b.depth[b.mask]) == pytest.approx(1.0, abs=2e-3)
+
+
 def test_perspective_sphere():
     K = np.array([[4000.0, 0, 31.5], [0, 4000.0, 31.5], [0, 0, 1]])
     b = ds.render(ds.sphere((64, 64), 24, distance=80000.0), "lambert", OBLIQUE, camera=K)
