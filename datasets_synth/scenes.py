@@ -224,7 +224,9 @@ class AnalyticScene(Scene):
         return inside, depth, np.where(inside[..., None], normals, 0.0), pts
 
     def perspective_contour(self, K):
-        """The silhouette of the perspective view, by marching squares on a 4x finer mask."""
+        """The occluding contour of the perspective view: the silhouette, by marching squares
+        on a 4x finer mask, less the parts that are cut edges of the surface (the vase's flat
+        ends), which :meth:`_occluding_runs` tells apart."""
         from skimage.measure import find_contours
 
         h, w = self.shape
@@ -238,8 +240,43 @@ class AnalyticScene(Scene):
         out = []
         for c in find_contours(padded, 0.5):
             c = c - 1.0
-            out.append(np.stack([(c[:, 1] + 0.5) / s - 0.5, (c[:, 0] + 0.5) / s - 0.5], -1))
+            line = np.stack([(c[:, 1] + 0.5) / s - 0.5, (c[:, 0] + 0.5) / s - 0.5], -1)
+            out.extend(self._occluding_runs(line, K, probe=1.0 / s))
         return out
+
+    def _occluding_runs(self, line, K, *, probe, cos_max=0.6):
+        """The runs of a silhouette polyline (x, y) that are occluding contour: the surface
+        ``probe`` px inside is seen at grazing incidence, ``|n . v| < cos_max`` (a smooth
+        rim's cross-section of radius R gives about sqrt(2 probe / R) there: R >= 1.4 px at
+        0.25 px), where a cut edge shows its surface at a finite angle."""
+        if len(line) < 2:
+            return []
+        closed = np.allclose(line[0], line[-1])
+        tang = np.gradient(line, axis=0)
+        tang /= np.maximum(np.linalg.norm(tang, axis=1, keepdims=True), 1e-12)
+        side = np.stack([-tang[:, 1], tang[:, 0]], -1)
+        best = np.full(len(line), np.inf)
+        for sgn in (1.0, -1.0):
+            q = line + sgn * probe * side
+            inside, _, normals, pts = self.perspective(q[:, 0], q[:, 1], K)
+            view = -pts / np.maximum(np.linalg.norm(pts, axis=1, keepdims=True), 1e-300)
+            cos = np.abs((normals * view).sum(-1))
+            best = np.where(inside, np.minimum(best, cos), best)
+        keep = best < cos_max
+        if keep.all():
+            return [line]
+        if closed:  # start the loop at a dropped point, so that no kept run wraps around
+            k0 = int(np.argmin(keep))
+            line, keep = np.roll(line[:-1], -k0, axis=0), np.roll(keep[:-1], -k0)
+        runs, start = [], None
+        for i, k in enumerate(np.append(keep, False)):
+            if k and start is None:
+                start = i
+            elif not k and start is not None:
+                if i - start >= 2:
+                    runs.append(line[start:i])
+                start = None
+        return runs
 
 
 @dataclass

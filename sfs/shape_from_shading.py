@@ -403,7 +403,8 @@ def _pyramid(image, mask, s, K, boundary, depth_prior, normal_prior, *, levels, 
             return None
         mx, my = _outward(m)
         dist = _rim_distance(b, m, contour_points, factor, mx, my)
-        return _rim_operator(m, b[m], mx[m], my[m], planar_rim, dist)
+        w = planar_rim if K is None else planar_rim * float(K[0, 0] * K[1, 1]) / factor ** 2
+        return _rim_operator(m, b[m], mx[m], my[m], w, dist)
 
     out = [_Level(image, mask, s, K, boundary, 1, depth_prior, normal_prior,
                   rim(boundary, mask, 1))]
@@ -457,7 +458,8 @@ def _rim_operator(m, rim, mx, my, weight, dist):
     :math:`\alpha = \sqrt{s_p} / (\sqrt{s_q} - \sqrt{s_p})`; the residuals are the
     differences of ``z_c`` between rim pixels that are 8-neighbours, each weighted
     ``sqrt(weight / n)`` (the free constant of the depth stays free; so does the depth of each
-    separate piece of the rim against the others). Orthographic heights in pixels. ``m`` the
+    separate piece of the rim against the others). Orthographic heights in pixels, or
+    perspective log depths with ``weight`` scaled by the focal length squared. ``m`` the
     level's mask; ``rim``, ``mx``, ``my`` per mask pixel (the occluding pixels and the outward
     direction, x right, y up); returns ``(idx (R, 4), coef (R, 4))`` or None."""
     h, w = m.shape
@@ -1378,8 +1380,8 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
         smoothed by 1 px, and neighbouring extrapolations are asked to agree (within each
         connected piece of the rim). Under frontal light the image cannot tell a waist from
         a bulge where the contour's depth is free: the classic vase's neck comes back convex
-        (6.6 degrees mean error) without it, 1.8 with it. ``"variational"`` and orthographic
-        only.
+        (6.6 degrees mean error) without it, 1.8 with it. ``"variational"`` only; with
+        ``K`` on log depths, weighted like ``depth_prior``.
     smoothness, boundary_weight : float
         ``lambda`` and ``mu`` of the variational energy (>= 0). The boundary term asks the
         silhouette pixels' discrete normals to be perpendicular to the view, which the pixel
@@ -1462,10 +1464,6 @@ def shape_from_shading(image: Any, light: Any, *, model: Any = "lambert", mask: 
     bnd = _boundary_from(boundary, m)
     contour_points = None
     if float(planar_rim) > 0:
-        if K is not None:
-            # on log depths (rows scaled by the focal length) a weak-perspective vase came
-            # back erratic: 8.9, 11.9 and 17.6 degrees for weights 0.01, 0.1 and 1 (measured)
-            raise ValueError("planar_rim is orthographic only: K must be None")
         contour_points = _polyline_points(boundary)
         if contour_points is None:
             contour_points = _mask_contour_points(m)

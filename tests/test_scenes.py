@@ -190,3 +190,20 @@ def test_perspective_render_of_a_height_field_and_a_contour():
     inside = ds.ellipsoid((80, 96)).perspective(pts[:, 0], pts[:, 1], K)[0]
     assert 0.2 < inside.mean() < 0.8
     assert ds.render(ds.peaks((40, 40)), "lambert", [0, 0, 1], camera=K).contour == []
+
+
+def test_perspective_contour_leaves_out_cut_edges():
+    """The vase's and the cylinder's flat ends are silhouette, not occluding contour: the
+    perspective contour holds the sides only, as the orthographic one does (the cylinder's
+    two straight sides; no vase point on the middle of its top or bottom cut)."""
+    K = np.array([[4000.0, 0, 63.5], [0, 4000.0, 79.5], [0, 0, 1]])
+    vase = ds.vase((160, 128))
+    ortho = np.concatenate(vase.contour())
+    pts = np.concatenate(vase.perspective_contour(K))
+    ends = (pts[:, 1] < ortho[:, 1].min() + 2) | (pts[:, 1] > ortho[:, 1].max() - 2)
+    assert not (ends & (np.abs(pts[:, 0] - 63.5) < 10)).any()
+    assert pts[:, 1].min() < ortho[:, 1].min() + 1 and pts[:, 1].max() > ortho[:, 1].max() - 1
+    K2 = np.array([[300.0, 0, 47.5], [0, 300.0, 39.5], [0, 0, 1]])
+    cyl = ds.cylinder((80, 96), 20).perspective_contour(K2)
+    assert len(cyl) == 2
+    assert all(np.ptp(c[:, 1]) > 76 and np.abs(c[:, 0] - 47.5).min() > 15 for c in cyl)

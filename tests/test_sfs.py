@@ -387,7 +387,7 @@ def test_vase_with_known_boundary_depth():
     assert _mean_err(res, b) <= 5.0
 
 
-def test_perspective_depth_prior():
+def test_perspective_depth_prior_and_planar_rim():
     """Known depth under a weak-perspective camera weighs as it does orthographically: the
     vase with its silhouette's depth known comes back as well as the orthographic one, at
     absolute scale, for weights over four decades (measured 1.8 degrees; with the log-depth
@@ -401,6 +401,11 @@ def test_perspective_depth_prior():
                                  boundary=b.contour, depth_prior=(dp, w))
         assert res.success and _mean_err(res, b) <= 2.5
         assert np.median(res.depth[b.mask] / b.depth[b.mask]) == pytest.approx(1.0, abs=2e-3)
+    # the planar rim on log depths, the renderer's perspective occluding contour (its flat
+    # ends are not): <= 5 degrees (measured 3.7), 7.1 without it (6.6 orthographic)
+    rim = shape_from_shading(b.images[0], [0, 0, 1], model="lambert", mask=b.mask, K=K,
+                             boundary=b.contour, planar_rim=1.0)
+    assert rim.success and _mean_err(rim, b) <= 5.0
 
 
 def test_perspective_sphere():
@@ -509,8 +514,6 @@ def test_a_callable_method():
      "planar_rim needs an occluding boundary"),
     (dict(planar_rim=1.0, mask=np.pad(np.ones((4, 4), bool), 1), method="horn"),
      "takes no priors"),
-    (dict(planar_rim=1.0, mask=np.pad(np.ones((4, 4), bool), 1),
-          K=np.array([[50.0, 0, 2.5], [0, 50.0, 2.5], [0, 0, 1]])), "orthographic only"),
 ])
 def test_bad_input(kwargs, match):
     args = dict(image=np.full((6, 6), 0.2), light=[0, 0, 1], mask=np.ones((6, 6), bool))
