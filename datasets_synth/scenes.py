@@ -226,7 +226,8 @@ class AnalyticScene(Scene):
     def perspective_contour(self, K):
         """The occluding contour of the perspective view: the silhouette, by marching squares
         on a 4x finer mask, less the parts that are cut edges of the surface (the vase's flat
-        ends), which :meth:`_occluding_runs` tells apart."""
+        ends), which :meth:`_occluding_runs` tells apart. Parts of the rim thinner than about
+        1.4 px (the cross-section's radius) fail its grazing test and are left out too."""
         from skimage.measure import find_contours
 
         h, w = self.shape
@@ -244,37 +245,47 @@ class AnalyticScene(Scene):
             out.extend(self._occluding_runs(line, K, probe=1.0 / s))
         return out
 
-    def _occluding_runs(self, line, K, *, probe, cos_max=0.6):
+    def _occluding_runs(self, line, K, *, probe, cos_max=0.6, align_min=0.8):
         """The runs of a silhouette polyline (x, y) that are occluding contour: the surface
         ``probe`` px inside is seen at grazing incidence, ``|n . v| < cos_max`` (a smooth
         rim's cross-section of radius R gives about sqrt(2 probe / R) there: R >= 1.4 px at
-        0.25 px), where a cut edge shows its surface at a finite angle."""
-        if len(line) < 2:
+        0.25 px), with the normal's image-plane part across the polyline (``align_min``), where
+        a cut edge shows its surface at a finite angle, or, at its corners, a normal along it."""
+        closed = len(line) > 2 and np.allclose(line[0], line[-1])
+        p = line[:-1] if closed else line
+        if len(p) < 2:
             return []
-        closed = np.allclose(line[0], line[-1])
-        tang = np.gradient(line, axis=0)
+        # the tangent over +-4 points (about 1 px): marching squares' steps on the 4x grid
+        # turn a two-point tangent by up to 45 degrees
+        i = np.arange(len(p))
+        if closed:
+            tang = p[(i + 4) % len(p)] - p[(i - 4) % len(p)]
+        else:
+            tang = p[np.minimum(i + 4, len(p) - 1)] - p[np.maximum(i - 4, 0)]
         tang /= np.maximum(np.linalg.norm(tang, axis=1, keepdims=True), 1e-12)
-        side = np.stack([-tang[:, 1], tang[:, 0]], -1)
-        best = np.full(len(line), np.inf)
+        side = np.stack([-tang[:, 1], tang[:, 0]], -1)  # image x, y (down)
+        keep = np.zeros(len(p), bool)
         for sgn in (1.0, -1.0):
-            q = line + sgn * probe * side
+            q = p + sgn * probe * side
             inside, _, normals, pts = self.perspective(q[:, 0], q[:, 1], K)
             view = -pts / np.maximum(np.linalg.norm(pts, axis=1, keepdims=True), 1e-300)
             cos = np.abs((normals * view).sum(-1))
-            best = np.where(inside, np.minimum(best, cos), best)
-        keep = best < cos_max
+            nxy = np.hypot(normals[:, 0], normals[:, 1])
+            align = np.abs(normals[:, 0] * side[:, 0] - normals[:, 1] * side[:, 1]) / \
+                np.maximum(nxy, 1e-300)
+            keep |= inside & (cos < cos_max) & (align > align_min)
         if keep.all():
             return [line]
         if closed:  # start the loop at a dropped point, so that no kept run wraps around
             k0 = int(np.argmin(keep))
-            line, keep = np.roll(line[:-1], -k0, axis=0), np.roll(keep[:-1], -k0)
+            p, keep = np.roll(p, -k0, axis=0), np.roll(keep, -k0)
         runs, start = [], None
         for i, k in enumerate(np.append(keep, False)):
             if k and start is None:
                 start = i
             elif not k and start is not None:
                 if i - start >= 2:
-                    runs.append(line[start:i])
+                    runs.append(p[start:i])
                 start = None
         return runs
 

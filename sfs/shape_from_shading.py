@@ -1048,6 +1048,7 @@ def _variational_levels(levels, model, light, view, irradiance, estimate, init, 
     E = None
     stages = [(lv_, lam, mu * (_MU_COARSE if i < len(levels) - 1 else 1.0))
               for i, lv_ in enumerate(levels)]
+    scaled = False  # the free constant taken from the depth prior yet
     for li, (lv, lam_i, mu_i) in enumerate(stages):
         E = _Energy(lv, model, light, view, irradiance, estimate, lam_i, mu_i, torch, dt, dev)
         m = lv.mask
@@ -1068,11 +1069,14 @@ def _variational_levels(levels, model, light, view, irradiance, estimate, init, 
         else:
             x0g = _up2(x_grid, stages[li - 1][0].mask, m.shape) * (2.0 if lv.K is None else 1.0)
         x = x0g[m].astype(np.float64)
-        if x_grid is None and E.dp is not None and not isinstance(init, np.ndarray):
-            # the start's free constant (a height offset, or the log of a perspective scale)
-            # from the known depths: else a strong prior drags its pixels alone to them
+        if not scaled and E.dp is not None and (E.dp[0] > 0).any():
+            # the free constant (a height offset, or the log of a perspective scale) from the
+            # known depths, on the first level that has any (a thin prior, a ring or a few
+            # pixels, is gone from the coarser ones) and for a given start too: else a strong
+            # prior drags its pixels alone to them. Exact: no other term sees the constant.
             w_, v_ = E.dp
-            x += float(np.mean((v_ - x)[w_ > 0])) if (w_ > 0).any() else 0.0
+            x += float(np.mean((v_ - x)[w_ > 0]))
+            scaled = True
         n_hist = len(history)
         t_level = time.perf_counter()
         try:

@@ -195,11 +195,17 @@ def test_perspective_render_of_a_height_field_and_a_contour():
 def test_perspective_contour_leaves_out_cut_edges():
     """The vase's and the cylinder's flat ends are silhouette, not occluding contour: the
     perspective contour holds the sides only, as the orthographic one does (the cylinder's
-    two straight sides; no vase point on the middle of its top or bottom cut)."""
+    two straight sides; no vase point on its top or bottom cut, corners included)."""
     K = np.array([[4000.0, 0, 63.5], [0, 4000.0, 79.5], [0, 0, 1]])
     vase = ds.vase((160, 128))
     ortho = np.concatenate(vase.contour())
     pts = np.concatenate(vase.perspective_contour(K))
+    # f = 4000 px is nearly orthographic: the same curve (measured within 0.13 px, 99.9%
+    # of the orthographic contour within 0.5 px of it)
+    from scipy.spatial import cKDTree
+
+    assert cKDTree(ortho).query(pts)[0].max() < 0.25
+    assert (cKDTree(pts).query(ortho)[0] < 0.5).mean() > 0.99
     ends = (pts[:, 1] < ortho[:, 1].min() + 2) | (pts[:, 1] > ortho[:, 1].max() - 2)
     assert not (ends & (np.abs(pts[:, 0] - 63.5) < 10)).any()
     assert pts[:, 1].min() < ortho[:, 1].min() + 1 and pts[:, 1].max() > ortho[:, 1].max() - 1

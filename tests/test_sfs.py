@@ -402,10 +402,28 @@ def test_perspective_depth_prior_and_planar_rim():
         assert res.success and _mean_err(res, b) <= 2.5
         assert np.median(res.depth[b.mask] / b.depth[b.mask]) == pytest.approx(1.0, abs=2e-3)
     # the planar rim on log depths, the renderer's perspective occluding contour (its flat
-    # ends are not): <= 5 degrees (measured 3.7), 7.1 without it (6.6 orthographic)
+    # ends are not): <= 5 degrees (measured 2.5), 6.6 without it (as orthographic)
     rim = shape_from_shading(b.images[0], [0, 0, 1], model="lambert", mask=b.mask, K=K,
                              boundary=b.contour, planar_rim=1.0)
     assert rim.success and _mean_err(rim, b) <= 5.0
+
+
+def test_perspective_thin_depth_priors():
+    """Known depth that the coarser levels do not keep (a silhouette ring, one pixel), with
+    the balloon or a given start at twice the scale: the free scale comes from the first level
+    that knows any depth, so the prior's pixels are not dragged alone to it (measured 1.2
+    degrees, scale 1.000; taking it on the coarsest level only: 85-90 degrees)."""
+    K = np.array([[4000.0, 0, 31.5], [0, 4000.0, 31.5], [0, 0, 1]])
+    b = ds.render(ds.sphere((64, 64), 24, distance=80000.0), "lambert", OBLIQUE, camera=K)
+    ring = np.where(_boundary_pixels(b.mask), b.depth, np.nan)
+    one = np.full(b.mask.shape, np.nan)
+    one[32, 32] = b.depth[32, 32]
+    for prior, init in ((ring, "balloon"), (one, "balloon"),
+                        (ring, np.where(b.mask, 2.0 * b.depth, np.nan))):
+        res = shape_from_shading(b.images[0], OBLIQUE, model="lambert", mask=b.mask, K=K,
+                                 depth_prior=(prior, 1.0), init=init)
+        assert res.success and _mean_err(res, b) <= 2.0
+        assert np.median(res.depth[b.mask] / b.depth[b.mask]) == pytest.approx(1.0, abs=1e-3)
 
 
 def test_perspective_sphere():
