@@ -320,6 +320,14 @@ def _K_down2(K: np.ndarray | None) -> np.ndarray | None:
     return S @ K
 
 
+def _log_depth_weight(K: np.ndarray | None) -> float:
+    """What turns a squared log-depth error into a squared depth error in pixels at the
+    object's distance: the focal lengths' product of the level's intrinsics ``K``; 1 for
+    orthographic heights, which are in pixels already. The perspective depth prior and
+    planar rim are weighted by it, so that their weights mean what they mean orthographically."""
+    return 1.0 if K is None else float(K[0, 0] * K[1, 1])
+
+
 def _fill_outside(z: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """``z`` with the pixels outside ``mask`` set to the value of the nearest mask pixel."""
     idx = ndi.distance_transform_edt(~mask, return_distances=False, return_indices=True)
@@ -398,16 +406,15 @@ class _Level:
 
 def _pyramid(image, mask, s, K, boundary, depth_prior, normal_prior, *, levels, min_size,
              planar_rim=0.0, contour_points=None):
-    def rim(b, m, factor):
+    def rim(b, m, factor, Kl):
         if planar_rim <= 0:
             return None
         mx, my = _outward(m)
         dist = _rim_distance(b, m, contour_points, factor, mx, my)
-        w = planar_rim if K is None else planar_rim * float(K[0, 0] * K[1, 1]) / factor ** 2
-        return _rim_operator(m, b[m], mx[m], my[m], w, dist)
+        return _rim_operator(m, b[m], mx[m], my[m], planar_rim * _log_depth_weight(Kl), dist)
 
     out = [_Level(image, mask, s, K, boundary, 1, depth_prior, normal_prior,
-                  rim(boundary, mask, 1))]
+                  rim(boundary, mask, 1, K))]
     while levels is None or len(out) < levels:
         lv = out[-1]
         ii, jj = np.nonzero(lv.mask)
@@ -439,8 +446,9 @@ def _pyramid(image, mask, s, K, boundary, depth_prior, normal_prior, *, levels, 
             nrm = np.linalg.norm(v2, axis=-1, keepdims=True)
             v2 = np.where(nrm > 0.5, v2 / np.where(nrm > 0, nrm, 1), 0.0)
             np2 = (v2, wgt)
-        out.append(_Level(img2, m2, s2, _K_down2(lv.K), b2, lv.factor * 2, dp2, np2,
-                          rim(b2, m2, lv.factor * 2)))
+        K2 = _K_down2(lv.K)
+        out.append(_Level(img2, m2, s2, K2, b2, lv.factor * 2, dp2, np2,
+                          rim(b2, m2, lv.factor * 2, K2)))
     return out[::-1]
 
 
@@ -619,11 +627,9 @@ class _Energy:
             if lv.K is not None:
                 ok &= v > 0
                 v = np.where(ok, np.log(np.where(ok, v, 1.0)), 0.0)
-                # a log-depth error times the focal length is a depth error in pixels at the
-                # object's distance: the weight then means what it means for orthographic
-                # heights (unscaled, a weak-perspective vase's known silhouette depth moved
-                # nothing at weight 1: 11.8 degrees against 1.8 orthographic; measured)
-                wgt = wgt * float(lv.K[0, 0] * lv.K[1, 1])
+                # unscaled, a weak-perspective vase's known silhouette depth moved nothing at
+                # weight 1: 11.8 degrees against 1.8 orthographic (measured)
+                wgt = wgt * _log_depth_weight(lv.K)
             self.dp = (np.where(ok, wgt / n, 0.0), np.where(ok, v, 0.0))
         if lv.normal_prior is not None:
             v, wgt = lv.normal_prior
