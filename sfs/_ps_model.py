@@ -2,9 +2,9 @@
 
 Per pixel the unknowns are the normal (two tangent-plane coordinates about the current estimate,
 re-centred after every step) and a scale ``s``; the residual over the K lights is
-``s * model.radiance(n, l_k) - i_k``. Jacobians come from forward-mode automatic differentiation
-(two dual passes for the normal; ``d r / d s`` is the radiance itself), so any model of
-:mod:`reflectance` works. A pixel leaves the active set once its fit stops improving. Full
+``s * model.radiance(n, l_k) - i_k``. Jacobians are forward differences of the model's radiance
+(:mod:`sfs._ps_jacobian`, over pixel blocks; ``d r / d s`` is the radiance itself), so any model
+of :mod:`reflectance` works. A pixel leaves the active set once its fit stops improving. Full
 Oren-Nayar's radiance is ``a X(n) + a^2 Y(n)`` in its albedo ``a`` (the interreflection term):
 there ``s`` is the albedo itself and the residual is that quadratic.
 
@@ -27,7 +27,8 @@ from scipy.optimize import minimize_scalar
 from reflectance import OrenNayar, Wolff, WolffOrenNayar
 
 from ._contract import IntermediateResult, notify
-from ._ps_specular import SpecularProblem, split_specular, tangent_basis
+from ._ps_jacobian import STEP_TOL, blockwise, tangent_basis, tangent_derivatives
+from ._ps_specular import SpecularProblem, split_specular
 
 log = logging.getLogger(__name__)
 
@@ -50,8 +51,13 @@ class _Problem:
         self.iterations = 0  # over every solve, for the callback's numbering
 
     def radiance(self, n, V=None):
-        v = (0.0, 0.0, 1.0) if V is None else V  # per-pixel views (M, 3): perspective
-        return self.model.radiance(n, self.L, v).T  # (M, K)
+        """The radiance (M, K) at normals ``n`` (M, 3) seen from ``V`` (M, 3; perspective) or
+        the orthographic view."""
+        return blockwise(self._radiance, self.L.shape[0], n, V)
+
+    def _radiance(self, n, V):
+        v = (0.0, 0.0, 1.0) if V is None else V
+        return self.model.radiance(n, self.L, v).T
 
     def predict(self, s, R):
         """The prediction (M, K) of scales ``s`` (M,) on the radiance ``R`` of :meth:`radiance`
@@ -76,7 +82,6 @@ class _Problem:
         """Levenberg-Marquardt from (n, s); returns (n, s, R, cost); ``self.stopped`` tells
         whether the callback stopped it."""
         import torch
-        import torch.autograd.forward_ad as fwAD
 
         dt, dev = self.dt, self.dev
         n, s = n.clone(), s.clone()
@@ -100,15 +105,9 @@ class _Problem:
                                             lam[active], cost[active], W[active])
             Va = None if V is None else V[active]
             t1, t2 = tangent_basis(na)
-            jac = []
-            for t in (t1, t2):
-                # torch's first dual level loads jvp decompositions that warn about torch.jit.
-                with warnings.catch_warnings(), fwAD.dual_level():
-                    warnings.simplefilter("ignore", DeprecationWarning)
-                    eps = fwAD.make_dual(torch.zeros_like(sa), torch.ones_like(sa))
-                    nd = na + eps[:, None] * t
-                    out = self.radiance(nd / nd.norm(dim=1, keepdim=True), Va)
-                    jac.append(self.predict(sa, fwAD.unpack_dual(out).tangent))
+            jac = [self.predict(sa, d) for d in
+                   tangent_derivatives(self._radiance, self.L.shape[0], na, (t1, t2), Va,
+                                       at=Ra)]
             jac.append(self.d_scale(sa, Ra))
             J = torch.stack(jac, dim=-1)  # (M, K, 3)
             r = self.predict(sa, Ra) - Ia
@@ -133,9 +132,12 @@ class _Problem:
             c_kept = torch.where(better, c_new, ca)
             cost[active] = c_kept
             lam[active] = torch.where(better, lama / 3, lama * 4).clamp(1e-9, 1e9)
-            # Converged: no longer improving (relative 1e-9), a negligible cost, or stuck.
+            # Converged: no longer improving (relative 1e-9), a negligible cost or step (below
+            # the data's rounding floor, where a rejected step would only raise lambda), or stuck.
+            tiny_step = (step[:, :2].norm(dim=1) <= STEP_TOL) & \
+                (step[:, 2].abs() <= STEP_TOL * sa.abs())
             done = (better & (ca - c_new <= 1e-9 * ca)) | (c_kept <= 1e-24 * energy[active]) \
-                | (lam[active] >= 1e9)
+                | (lam[active] >= 1e9) | tiny_step
             active = active[~done]
             if history is not None:
                 history.append(float(cost.mean()))
@@ -177,7 +179,7 @@ class _QuadraticProblem(_Problem):
     """The per-pixel problem ``a X(n) + a^2 Y(n)`` with ``a`` the model's albedo per pixel;
     :meth:`radiance` returns ``X`` and ``Y`` stacked (M, K, 2)."""
 
-    def radiance(self, n, V=None):
+    def _radiance(self, n, V):
         import torch
 
         v = (0.0, 0.0, 1.0) if V is None else V

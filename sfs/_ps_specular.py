@@ -4,13 +4,13 @@ Per pixel the radiance is ``a * R_d(n) + b * R_s(n)`` with ``R_d`` the diffuse m
 albedo and ``R_s`` the specular lobe at unit weight. For a fixed normal the weights ``a, b >= 0``
 are the closed-form solution of a 2x2 non-negative (weighted) least-squares problem; the normal is
 found by Levenberg-Marquardt on the projected residual (variable projection; the Jacobian is
-the derivative of the projected prediction, weights included, by forward-mode differentiation).
+the derivative of the projected prediction, weights included, by forward differences in
+:mod:`sfs._ps_jacobian`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import warnings
 
 import numpy as np
 
@@ -18,10 +18,9 @@ from reflectance import Wolff
 from reflectance._base import Dichromatic
 
 from ._contract import IntermediateResult, notify
+from ._ps_jacobian import STEP_TOL, blockwise, tangent_basis, tangent_derivatives
 
-_STEP_TOL = 1e-10  # radians: a tangent step this small has converged
-
-__all__ = ["split_specular", "nnls2", "SpecularProblem", "tangent_basis", "pixel_views"]
+__all__ = ["split_specular", "nnls2", "SpecularProblem", "pixel_views"]
 
 
 def pixel_views(K, mask):
@@ -35,17 +34,6 @@ def pixel_views(K, mask):
     ray = np.stack([cols, rows, np.ones_like(cols)], -1).astype(np.float64) @ np.linalg.inv(K).T
     view = np.stack([-ray[:, 0], ray[:, 1], ray[:, 2]], -1)
     return view / np.linalg.norm(view, axis=1, keepdims=True)
-
-
-def tangent_basis(n):
-    """Two unit tangents (M, 3) each, orthogonal to the unit normals ``n`` (M, 3) and each other."""
-    import torch
-
-    z = torch.tensor([0.0, 0.0, 1.0], dtype=n.dtype, device=n.device).expand_as(n)
-    x = torch.tensor([1.0, 0.0, 0.0], dtype=n.dtype, device=n.device).expand_as(n)
-    t1 = torch.linalg.cross(n, torch.where(n[:, 2:3].abs() < 0.9, z, x))
-    t1 = t1 / t1.norm(dim=1, keepdim=True)
-    return t1, torch.linalg.cross(n, t1)
 
 
 def split_specular(model):
@@ -117,8 +105,17 @@ class SpecularProblem:
     def bases(self, n, V=None):
         """``(R_d, R_s)``, each (M, K), at normals ``n`` (M, 3) seen from ``V`` (M, 3) or the
         orthographic view."""
+        return blockwise(self._bases, self.L.shape[0], n, V)
+
+    def _bases(self, n, V):
         v = (0.0, 0.0, 1.0) if V is None else V
         return self.diffuse.radiance(n, self.L, v).T, self.specular.radiance(n, self.L, v).T
+
+    def _projected(self, n, It, W, V):
+        """The prediction (M, K) with the weights projected out (a function of ``n`` alone)."""
+        rd, rs = self._bases(n, V)
+        a, b = nnls2(rd, rs, It, W)
+        return a[:, None] * rd + b[:, None] * rs
 
     def _project(self, n, It, W, V):
         Rd, Rs = self.bases(n, V)
@@ -130,7 +127,6 @@ class SpecularProblem:
         """Levenberg-Marquardt on the normals from ``n``; ``s`` is unused (the weights are
         projected out). ``self.stopped`` tells whether the callback stopped it."""
         import torch
-        import torch.autograd.forward_ad as fwAD
 
         dt, dev = self.dt, self.dev
         n = n.clone()
@@ -150,19 +146,9 @@ class SpecularProblem:
             aa, ba, Pa = a[active], b[active], P[active]
             Va = None if V is None else V[active]
             t1, t2 = tangent_basis(na)
-            ma = na.shape[0]
-            # Both tangent derivatives in one dual pass over the pixels twice over.
-            with warnings.catch_warnings(), fwAD.dual_level():
-                warnings.simplefilter("ignore", DeprecationWarning)
-                eps = fwAD.make_dual(torch.zeros(2 * ma, dtype=dt, device=dev),
-                                     torch.ones(2 * ma, dtype=dt, device=dev))
-                nd = torch.cat([na, na]) + eps[:, None] * torch.cat([t1, t2])
-                rd, rs = self.bases(nd / nd.norm(dim=1, keepdim=True),
-                                    None if Va is None else torch.cat([Va, Va]))
-                I2, W2 = torch.cat([Ia, Ia]), torch.cat([Wa, Wa])
-                ad, bd = nnls2(rd, rs, I2, W2)  # the full projected Jacobian, weights included
-                tan = fwAD.unpack_dual(ad[:, None] * rd + bd[:, None] * rs).tangent
-            J = torch.stack([tan[:ma], tan[ma:]], dim=-1)  # (M, K, 2)
+            # The full projected Jacobian, the weights' derivatives included.
+            J = torch.stack(tangent_derivatives(self._projected, self.L.shape[0], na, (t1, t2),
+                                                Ia, Wa, Va, at=Pa), dim=-1)  # (M, K, 2)
             r = Pa - Ia
             JW = J * Wa[..., None]
             JtJ = JW.transpose(1, 2) @ J
@@ -185,7 +171,7 @@ class SpecularProblem:
             lam[active] = torch.where(better, lama / 3, lama * 4).clamp(1e-9, 1e9)
             # Converged: no longer improving, a negligible cost or step, or stuck.
             done = (better & (ca - c_new <= 1e-9 * ca)) | (c_kept <= 1e-24 * energy[active]) \
-                | (lam[active] >= 1e9) | (step.norm(dim=1) <= _STEP_TOL)
+                | (lam[active] >= 1e9) | (step.norm(dim=1) <= STEP_TOL)
             active = active[~done]
             if history is not None:
                 history.append(float(cost.mean()))
