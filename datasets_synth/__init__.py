@@ -31,12 +31,13 @@ from .scenes import (
     terrain,
     vase,
 )
-from .shadows import cast_shadow_mask
+from .shadows import cast_shadow_mask, cast_shadow_mask_perspective
 
 __all__ = [
     "sphere", "cylinder", "ellipsoid", "vase", "ripple", "peaks", "terrain", "ramp_with_step",
     "from_depth", "from_normals", "get_scene", "available_scenes", "render", "save", "load",
     "export_diligent", "Scene", "SceneBundle", "Orthographic", "Perspective",
     "DirectionalLights", "PointLights", "ring", "hemisphere", "read_lights", "SensorNoise",
-    "SHADOW_MODES", "cast_shadow_mask", "MirrorSphere", "mirror_points", "render_mirror_sphere",
+    "SHADOW_MODES", "cast_shadow_mask", "cast_shadow_mask_perspective", "MirrorSphere",
+    "mirror_points", "render_mirror_sphere",
 ]

@@ -34,7 +34,7 @@ from .cameras import Perspective, as_camera
 from .lights import DirectionalLights, PointLights, as_lights
 from .noise import apply_noise, as_noise
 from .scenes import Scene, get_scene
-from .shadows import cast_shadow_mask
+from .shadows import cast_shadow_mask, cast_shadow_mask_perspective
 
 __all__ = ["render", "render_memory", "SHADOW_MODES", "RENDER_MEMORY_FRACTION"]
 
@@ -381,7 +381,8 @@ def render(scene: Scene | str, model: Any, lights: Any, *, camera: Any = None,
     camera : None, Orthographic, Perspective or (3, 3) K
         Orthographic by default.
     shadows : {"attached", "cast"}
-        ``"cast"`` adds the height field's cast shadows (directional lights, orthographic).
+        ``"cast"`` adds the surface's cast shadows (directional lights; the orthographic height
+        field's horizon sweep, or with a perspective camera a ray march over the depth map).
     supersample : int
         Gauss-Legendre points along and across the strips of the silhouette's band (see the
         module docstring; ``benchmarks/bench_render_speed.py`` and the tests measure how close
@@ -418,8 +419,8 @@ def render(scene: Scene | str, model: Any, lights: Any, *, camera: Any = None,
             or supersample < 1:
         raise ValueError(f"supersample must be a positive integer, got {supersample!r}")
     _check_memory(scene.shape, lights, int(supersample))
-    if shadows == "cast" and (isinstance(lights, PointLights) or isinstance(camera, Perspective)):
-        raise ValueError("shadows='cast' needs directional lights and an orthographic camera")
+    if shadows == "cast" and isinstance(lights, PointLights):
+        raise ValueError("shadows='cast' needs directional lights")
     noise = as_noise(noise)
     seed = rng if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool) else None
     gen = as_rng(rng)
@@ -435,7 +436,12 @@ def render(scene: Scene | str, model: Any, lights: Any, *, camera: Any = None,
     if shadows == "cast" and isinstance(lights, DirectionalLights):
         if not np.isfinite(depth[mask]).all():
             raise ValueError("shadows='cast' needs the scene's depth (from_normals without depth)")
-        shadow = np.stack([cast_shadow_mask(depth, d) for d in lights.directions])
+        depth = np.where(mask, depth, np.nan)
+        if isinstance(camera, Perspective):
+            shadow = np.stack([cast_shadow_mask_perspective(depth, camera.K, d)
+                               for d in lights.directions])
+        else:
+            shadow = np.stack([cast_shadow_mask(depth, d) for d in lights.directions])
         # where the centre is in attached shadow, the band's sub-pixel shading decides alone
         shadow &= (images > 0).reshape(shadow.shape + (-1,)).any(-1)
         images = images * ~shadow.reshape(shadow.shape + (1,) * (images.ndim - 3))

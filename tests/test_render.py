@@ -204,8 +204,8 @@ def test_torch_device_matches_numpy():
         (dict(camera=np.eye(2)), "K must be a finite 3x3"),
         (dict(lights=lambda: ds.DirectionalLights([0, 0, 1], [-1.0])),
          "intensities must be finite"),
-        (dict(shadows="cast", camera=np.diag([10.0, 10, 1])),
-         "shadows='cast' needs directional lights and an orthographic camera"),
+        (dict(shadows="cast", lights=lambda: ds.PointLights([[0, 0, 50.0]])),
+         "shadows='cast' needs directional lights"),
         (dict(scene=ds.sphere((8, 8), 2, center=(50, 50))), "empty mask"),
     ],
 )
@@ -225,3 +225,66 @@ def test_a_band_batch_without_surface_nodes_renders():
     ref = ds.render(ds.sphere((213, 213), 100), "lambert", ds.hemisphere(24))
     assert np.isfinite(b.images).all()
     np.testing.assert_allclose(b.images.sum((1, 2)), ref.images.sum((1, 2)), rtol=1e-3)
+
+
+def test_perspective_cast_shadows_of_a_raised_block_are_exact():
+    """A block whose front face is at depth 80 on a wall at depth 100, seen by a pinhole camera.
+    As a depth map the block is a prism from the wall to its face; a wall point X is shadowed
+    when its ray toward the light, between the wall's depth and the face's, passes over the
+    face's image rectangle (the segment from X's pixel to the ray's image at depth 80, sampled
+    densely here: an independent construction)."""
+    from scipy.ndimage import binary_dilation
+
+    h, w, f = 90, 100, 120.0
+    K = np.array([[f, 0, 49.5], [0, f, 44.5], [0, 0, 1]])
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    ray = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K).T  # OpenCV frame
+    half = 12.0 / 80.0  # the face: |x / z|, |y / z| <= half, so a rectangle in the image
+    block = (np.abs(ray[..., 0]) <= half) & (np.abs(ray[..., 1]) <= half)
+    depth = np.where(block, 80.0, 100.0)
+    light = np.array([0.45, -0.3, 0.84])
+    light /= np.linalg.norm(light)
+    lc = np.array([light[0], -light[1], -light[2]])
+    s = np.linspace(0.0, (80.0 - 100.0) / lc[2], 2001)[1:]
+    Q = ray[..., None, :] * 100.0 + s[:, None] * lc  # (H, W, S, 3)
+    inside = (np.abs(Q[..., 0] / Q[..., 2]) <= half) & (np.abs(Q[..., 1] / Q[..., 2]) <= half)
+    expect = ~block & inside.any(-1)
+    got = ds.cast_shadow_mask_perspective(depth, K, light)
+    assert expect.sum() > 300 and not got[block].any()
+    edge = binary_dilation(expect ^ binary_dilation(expect)) | binary_dilation(block)
+    assert np.array_equal(got[~edge], expect[~edge])
+    assert (got != expect).sum() <= 0.1 * expect.sum()
+
+
+@pytest.mark.parametrize("scene, light", [
+    (ds.peaks((64, 80), amplitude=4.0), [-0.8, 0.3, 0.35]),
+    (ds.terrain((72, 60), rms_slope=0.6, rng=5), [0.25, 0.9, 0.3]),
+])
+def test_perspective_cast_shadows_tend_to_the_orthographic_sweep(scene, light):
+    """A camera 1e6 px away with the matching focal length is orthographic to 1e-4 px."""
+    light = np.asarray(light) / np.linalg.norm(light)
+    height = ds.render(scene, Lambert(), light).depth
+    h, w = scene.shape
+    D = 1e6
+    K = np.array([[D, 0, (w - 1) / 2], [0, D, (h - 1) / 2], [0, 0, 1]])
+    ortho = ds.cast_shadow_mask(height, light)
+    persp = ds.cast_shadow_mask_perspective(D - height, K, light, tol=1e-12)
+    lit = np.isfinite(height)
+    # The sweep interpolates along one axis, the march bilinearly: they may differ on the
+    # shadow's boundary only.
+    assert ortho[lit].mean() > 0.05
+    assert (ortho != persp)[lit].mean() <= 0.02
+
+
+def test_perspective_render_with_cast_shadows():
+    depth = 200.0 - ds.render(ds.peaks((48, 48), amplitude=4.0), Lambert(), [0, 0, 1.0]).depth
+    K = np.array([[300.0, 0, 23.5], [0, 300.0, 23.5], [0, 0, 1]])
+    scene = ds.from_depth(depth, K=K)
+    light = np.array([-0.8, 0.3, 0.35]) / np.linalg.norm([-0.8, 0.3, 0.35])
+    cast = ds.render(scene, Lambert(), light, camera=K, shadows="cast")
+    att = ds.render(scene, Lambert(), light, camera=K)
+    mask = ds.cast_shadow_mask_perspective(np.where(att.mask, depth, np.nan), K, light)
+    dark = mask & (att.images[0] > 0)
+    assert dark.sum() > 20
+    np.testing.assert_array_equal(cast.images[0][dark], 0.0)
+    np.testing.assert_array_equal(cast.images[0][~mask], att.images[0][~mask])
