@@ -231,6 +231,46 @@ def model_speed(data) -> list[dict]:
     return rows
 
 
+def rendered_specular(data, objects=("cat", "pot1")) -> list[dict]:
+    """DiLiGenT ground-truth depth (perspective, their K) rendered with Wolff + GGX under the
+    ball's 96 lights with cast shadows and 1% noise; robust Lambert beside the model-based fit
+    with the true family (n and roughness fitted) and with the true parameters."""
+    from reflectance import WolffGGX
+
+    L = ds.read_lights(data / "diligent_native" / "ballPNG").directions
+    rows = []
+    for obj in objects:
+        d = np.load(data / "diligent_normals" / f"{obj}.npz")
+        K, m = d["K"], d["mask"] > 0
+        scene = ds.from_depth(np.where(m, d["depth_gt"].astype(np.float64), np.nan), m, K=K)
+        for rough in (0.2, 0.4):
+            for spec in (0.3, 1.0):
+                truth = WolffGGX(n=1.5, roughness=rough, specular=spec)
+                b = ds.render(scene, truth, L, camera=K, shadows="cast", noise=0.01, rng=0)
+                runs = (("robust (Lambert)", dict(method="robust")),
+                        ("wolff-ggx fit n,roughness", dict(model=WolffGGX(n=1.5, roughness=0.3),
+                                                           fit=("n", "roughness"), K=K)),
+                        ("wolff-ggx true parameters", dict(model=truth, K=K)))
+                for label, kw in runs:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore", RuntimeWarning)
+                        got = _measured(lambda kw=kw, b=b: photometric_stereo(
+                            b.images, L, b.mask, **kw))
+                    res = got.pop("value")
+                    err = error_summary(res.normals, b.normals, b.mask)
+                    rows.append({"object": obj, "roughness": rough, "specular": spec,
+                                 "noise": 0.01, "method": label, "pixels": int(b.mask.sum()),
+                                 "valid": int((b.mask & res.valid).sum()),
+                                 "mean_angular_error_deg": err["mean_angular_error_deg"],
+                                 "median_angular_error_deg": err["median_angular_error_deg"],
+                                 "params": res.params, "time_s": got["time_s"]})
+                    print(f"{obj} roughness {rough} specular {spec} {label}: "
+                          f"{err['mean_angular_error_deg']:.3f} / "
+                          f"{err['median_angular_error_deg']:.3f} deg, {res.params}, "
+                          f"{got['time_s']:.1f} s", file=sys.stderr)
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--objects", default="ball,cat,pot1")
@@ -246,8 +286,9 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline", default=None, metavar="DIR",
                     help="--memory: also measure the package of another checkout")
     ap.add_argument("--models", action="store_true",
-                    help="only the physical models: the real ball (fitted parameters, K) and "
-                    "model-based speed on 44k pixels x 96 lights")
+                    help="only the physical models: the real ball (fitted parameters, K), "
+                    "model-based speed on 44k pixels x 96 lights, and cat/pot1 rendered with "
+                    "Wolff + GGX and cast shadows")
     ap.add_argument("--child", nargs=2, metavar=("NPZ", "METHOD"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -261,7 +302,7 @@ def main(argv=None) -> int:
     data = data_dir()
     if args.models:
         out = {"metadata": metadata(0), "real_ball_models": model_rows(data, args.stride),
-               "model_speed": model_speed(data)}
+               "model_speed": model_speed(data), "rendered_specular": rendered_specular(data)}
         print("\n| real ball | mean (deg) | median (deg) | params | time (s) |\n"
               "|---|---|---|---|---|")
         for r in out["real_ball_models"]:
@@ -271,6 +312,12 @@ def main(argv=None) -> int:
         for r in out["model_speed"]:
             print(f"| {r['model']} | {r['time_s']:.1f} | {r['ratio_to_robust']:.1f} | "
                   f"{r['peak_rss_delta_mib']:.0f} |")
+        print("\n| rendered (cast shadows, 1% noise) | roughness | specular | method | mean (deg) "
+              "| median (deg) | params |\n|---|---|---|---|---|---|---|")
+        for r in out["rendered_specular"]:
+            print(f"| {r['object']} | {r['roughness']:g} | {r['specular']:g} | {r['method']} | "
+                  f"{r['mean_angular_error_deg']:.3f} | {r['median_angular_error_deg']:.3f} | "
+                  f"{r['params']} |")
         path = write_json("ps_models", out, args.out)
         print(f"wrote {path}", file=sys.stderr)
         return 0

@@ -221,8 +221,10 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
     robust : bool
         ``"model"``: iteratively reweighted least squares with Tukey's biweight on the model's
         residuals (scaled per pixel by their MAD), started from the robust method's inliers,
-        so that cast shadows and highlights the model does not describe are down-weighted
-        (``inliers`` reports the observations kept). False fits every observation.
+        so that cast shadows and highlights the model does not describe are down-weighted;
+        observations darker than a tenth of their pixel's 90th-percentile brightness (possible
+        shadows) are left out (``inliers`` reports the observations kept). False fits every
+        observation.
     K : array_like (3, 3), optional
         Camera intrinsics (OpenCV: ``[u, v, 1] ~ K [x, y_down, z_forward]``, u the column and v
         the row, pixel centres at integers) of a perspective camera: ``"model"`` gives every

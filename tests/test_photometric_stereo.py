@@ -246,9 +246,13 @@ def test_the_robust_model_fit_rejects_shadows_and_highlights():
     e_plain, e_robust = _mean_err(plain, b, b.mask), _mean_err(robust, b, b.mask)
     assert e_robust < 0.1 and e_plain > 10 * e_robust
     m = b.mask
-    # the corrupted observations are rejected, the others kept
+    # the corrupted observations are rejected, the others kept where they are not dark (a
+    # tenth of the pixel's 90th-percentile brightness: possible shadows, left out by design)
     assert (~robust.inliers[:, m][bad[:, m]]).mean() > 0.95
-    assert robust.inliers[:, m][~bad[:, m]].mean() > 0.9
+    clean = ~bad[:, m]
+    dark = imgs[:, m] <= 0.1 * np.quantile(imgs[:, m], 0.9, axis=0)
+    assert robust.inliers[:, m][clean & ~dark].mean() > 0.97
+    assert not robust.inliers[:, m][clean & dark & (imgs[:, m] > 0)].any()
     assert plain.inliers[:, m].all()
 
 
