@@ -238,20 +238,86 @@ _ROUNDS = 4
 # A cast shadow the model cannot predict pulls a normal toward the shadowed lights' horizon,
 # and where a third of the lit lights are shadowed the weights cannot tell it: observations
 # below this fraction of their pixel's 90th-percentile brightness are left out of every round
-# (DiLiGenT cat rendered with cast shadows: 0.88 -> 0.76 deg; real ball, Wolff: 1.24 -> 1.15).
+# of the per-pixel fit (DiLiGenT cat rendered with cast shadows: 0.88 -> 0.76 deg; real ball,
+# Wolff: 1.24 -> 1.15), not of the fit= profiles.
 _DARK = 0.1
+# Restarts (:func:`_restart`): a pixel whose residual scale is this many times the image's median
+# starts again from normals tilted by this angle.
+_RESTART_SCALE = 3.0
+_RESTART_TILT = np.radians(20.0)
 
 
-def tukey_weights(r, seen, scale_floor):
-    """Tukey's biweight of residuals ``r`` (M, K), scaled per pixel by the MAD of the residuals
-    of the observations ``seen`` (lit by the model or bright in the image; torch)."""
+def mad_scale(r, seen, scale_floor):
+    """Per-pixel scale (M,) of residuals ``r`` (M, K): 1.4826 times the MAD of the residuals of
+    the observations ``seen`` (lit by the model or bright in the image; torch), at least
+    ``scale_floor``."""
     import torch
 
     mad = torch.nan_to_num(torch.where(seen, r.abs(), torch.nan).nanmedian(dim=1).values,
                            nan=0.0)
-    scale = torch.maximum(1.4826 * mad, scale_floor)
+    return torch.maximum(1.4826 * mad, scale_floor)
+
+
+def _biweight(r, scale):
+    import torch
+
     u = r / (_TUKEY_C * scale[:, None])
     return torch.where(u.abs() < 1, (1 - u * u) ** 2, torch.zeros_like(u))
+
+
+def tukey_weights(r, seen, scale_floor):
+    """Tukey's biweight of residuals ``r`` (M, K), scaled per pixel by :func:`mad_scale`."""
+    return _biweight(r, mad_scale(r, seen, scale_floor))
+
+
+def _tukey_objective(r, keep, scale):
+    """Tukey's loss (M,) at a fixed scale per pixel, over the observations ``keep``."""
+    import torch
+
+    u = r / (_TUKEY_C * scale[:, None])
+    rho = torch.where(u.abs() < 1, 1 - (1 - u * u) ** 3, torch.ones_like(u))
+    return (keep * rho).sum(1)
+
+
+def _restart(work, n, s, R, It, V, floor, bright, max_iter):
+    """Pixels whose residual scale is ``_RESTART_SCALE`` times the image's median start again
+    from normals tilted ``_RESTART_TILT`` six ways; each keeps the solution of lowest Tukey loss
+    at the image's median scale (a common objective). A wrong minimum where the model explains
+    a cast shadow by the normal's horizon fits the remaining lights badly, which shows there."""
+    import torch
+
+    prob = work.prob
+    scale = mad_scale(work.prediction(s, R) - It, work.lit(R) | (It > floor[:, None]), floor)
+    common = scale.median()
+    sus = torch.nonzero(scale > _RESTART_SCALE * common).flatten()
+    if sus.numel() == 0:
+        return n, s, R
+    Is, Bs = It[sus], bright[sus]
+    Vs = None if V is None else V[sus]
+    sig = torch.full((sus.numel(),), float(common), dtype=It.dtype, device=It.device)
+    best = _tukey_objective(work.prediction(s[sus], R[sus]) - Is, Bs, sig)
+    ns, ss, Rs = n[sus], s[sus], R[sus]
+    t1, t2 = tangent_basis(ns)
+    tilt = _RESTART_TILT
+    for az in np.arange(6) * (np.pi / 3):
+        nc = np.cos(tilt) * ns + np.sin(tilt) * (np.cos(az) * t1 + np.sin(az) * t2)
+        nc = nc / nc.norm(dim=1, keepdim=True)
+        sc = torch.full_like(ss, float("nan"))
+        Wc = _redundant(Bs.clone())
+        for _ in range(2):
+            nc, sc, Rc, _ = prob.solve(nc, sc, Is, max_iter=max_iter, W=Wc, V=Vs)
+            rc = work.prediction(sc, Rc) - Is
+            Wc = _redundant(Bs * _biweight(rc, sig))
+        obj = _tukey_objective(rc, Bs, sig)
+        better = (obj < best) & torch.isfinite(nc).all(1)
+        best = torch.where(better, obj, best)
+        ns = torch.where(better[:, None], nc, ns)
+        ss = torch.where(better.view((-1,) + (1,) * (ss.dim() - 1)), sc, ss)
+        Rs = torch.where(better.view((-1,) + (1,) * (Rs.dim() - 1)), Rc, Rs)
+    n, s, R = n.clone(), s.clone(), R.clone()
+    n[sus], s[sus], R[sus] = ns, ss, Rs
+    log.info("restarts: %d pixels, %d moved", sus.numel(), int((ns != n[sus]).any(1).sum()))
+    return n, s, R
 
 
 def bright_observations(I):
@@ -319,7 +385,7 @@ class _Working:
         return R > 0 if self.specular else self.prob.lit(R)
 
 
-def _robust_profile(work, n, It, W0, V, floor, bright, *, rounds):
+def _robust_profile(work, n, It, W0, V, floor, *, rounds):
     """Residuals (M, K) after ``rounds`` of IRLS from the weights ``W0`` (robust profiles)."""
     import torch
 
@@ -330,7 +396,7 @@ def _robust_profile(work, n, It, W0, V, floor, bright, *, rounds):
         r = work.prediction(s, R) - It
         if k < rounds - 1:
             with torch.no_grad():
-                W = _reweight(r, work.lit(R) | (It > floor[:, None]), floor, bright)
+                W = _reweight(r, work.lit(R) | (It > floor[:, None]), floor, None)
     return r, n
 
 
@@ -360,11 +426,13 @@ def fit_model(I3, L, n0, ok, model, *, fit, device, dtype, max_iter, callback, r
     n_init = torch.as_tensor(np.where(ok[:, None], n0, [0.0, 0.0, 1.0]), dtype=dt, device=dev)
     n_init = n_init / n_init.norm(dim=1, keepdim=True)
     s_nan = torch.full((n_init.shape[0],), float("nan"), dtype=dt, device=dev)
-    W = bright = None
+    W = W_all = bright = None
     if robust:
+        W_all = torch.as_tensor((np.ones(I.shape, bool) if inliers is None else inliers).T,
+                                dtype=dt, device=dev)
         bright = torch.as_tensor(bright_observations(I).T, dtype=dt, device=dev)
-        W = _redundant(bright * torch.as_tensor((np.ones(I.shape, bool) if inliers is None else
-                                                 inliers).T, dtype=dt, device=dev))
+        W = _redundant(bright * W_all)
+        W_all = _redundant(W_all)
     floor = 1e-6 * It.abs().amax(dim=1).clamp_min(torch.finfo(dt).tiny)
     history: list = []
     params: dict = {}
@@ -374,17 +442,19 @@ def fit_model(I3, L, n0, ok, model, *, fit, device, dtype, max_iter, callback, r
         idx = idx[np.linspace(0, idx.size - 1, min(_SUBSET, idx.size)).astype(int)]
         sub = torch.as_tensor(idx, device=dev)
         Vs = None if V is None else V[sub]
-        Ws = None if W is None else W[sub]
+        # The profiles keep the dim observations: grazing light is where n shows (leaving them
+        # out took a cat rendered with n = 1.5, roughness 0.2 to n = 2.6, roughness 0.41).
+        Ws = None if W_all is None else W_all[sub]
         ns = n_init[sub]
         if specular and robust:
             # The lobe explains highlights that the Lambertian inliers drop: the trials use the
             # weights (and start from the normals) of the starting parameters' robust fit, fixed
             # so that their weighted costs are comparable.
             r, ns = _robust_profile(_Working(model, L, dt, dev), ns, It[sub], Ws, Vs,
-                                    floor[sub], bright[sub], rounds=2)
+                                    floor[sub], rounds=2)
             with torch.no_grad():
                 seen = (r + It[sub] > 0) | (It[sub] > floor[sub][:, None])
-                Ws = _reweight(r, seen, floor[sub], bright[sub])
+                Ws = _reweight(r, seen, floor[sub], None)
         sweeps = 2 if specular and len(fit) > 1 else 1
         for k, name in enumerate(fit * sweeps):
             def profiled(v, name=name, base=model):
@@ -415,12 +485,14 @@ def fit_model(I3, L, n0, ok, model, *, fit, device, dtype, max_iter, callback, r
     work = _Working(model, L, dt, dev)
     prob = work.prob
     n, s = n_init, s_nan
-    for _ in range(_ROUNDS if robust else 1):
+    for k in range(_ROUNDS if robust else 1):
         n, s, R, _ = prob.solve(n, s, It, max_iter=max_iter, callback=callback,
                                 history=history, W=W, V=V)
         if not robust or prob.stopped:
             break
         with torch.no_grad():
+            if k == _ROUNDS - 1:
+                n, s, R = _restart(work, n, s, R, It, V, floor, bright, max_iter)
             W = _reweight(work.prediction(s, R) - It, work.lit(R) | (It > floor[:, None]),
                           floor, bright)
     n_np = n.detach().cpu().numpy()

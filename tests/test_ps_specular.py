@@ -173,3 +173,53 @@ def test_a_roughness_at_its_bound_is_reported():
 def test_bad_specular_parameters_name_themselves(kw, name):
     with pytest.raises(ValueError, match=name):
         WolffGGX(**kw)
+
+
+def test_dark_observations_are_left_out_of_the_pixels_but_not_of_the_profiles(monkeypatch):
+    """Dim observations (grazing light) are where n and the roughness show: the fit= profiles
+    keep them, while the per-pixel rounds leave out the dark ones (possible shadows)."""
+    from sfs import _ps_specular
+
+    b = ds.render(SPHERE, WolffGGX(roughness=0.3, specular=0.5), LIGHTS, supersample=1)
+    seen = []
+    solve = _ps_specular.SpecularProblem.solve
+
+    def spy(self, n, s, It, *, max_iter, W=None, **kw):
+        seen.append((max_iter, It.numpy().copy(), None if W is None else W.numpy().copy()))
+        return solve(self, n, s, It, max_iter=max_iter, W=W, **kw)
+
+    monkeypatch.setattr(_ps_specular.SpecularProblem, "solve", spy)
+    photometric_stereo(b.images, LIGHTS.directions, b.mask, model=WolffGGX(roughness=0.3),
+                       fit=("roughness",), max_iter=40)
+    profiles = [w[(I > 0) & (I <= 0.1 * np.quantile(I, 0.9, axis=1, keepdims=True))]
+                for it, I, w in seen if it == 15]
+    pixels = [w[(I > 0) & (I <= 0.1 * np.quantile(I, 0.9, axis=1, keepdims=True))]
+              for it, I, w in seen if it == 40 and len(I) == b.mask.sum()]  # not restarts
+    assert profiles and pixels
+    assert all(p.size > 20 and (p > 0).mean() > 0.5 for p in profiles)
+    assert all(p.size > 20 and not (p > 0).any() for p in pixels)
+
+
+def test_restarts_rescue_pixels_that_explain_a_cast_shadow_by_their_horizon(monkeypatch):
+    """Peaks with cast shadows: pixels whose lights are a third shadowed can settle where the
+    normal puts the shadowed lights at its horizon; their residual scale is far above the
+    image's, and restarts from tilted normals find the right minimum (1.4% -> 0.3% of the
+    pixels off by more than 10 deg, measured)."""
+    from sfs import _ps_model
+    from sfs.metrics import angular_error
+
+    lights = ds.hemisphere(60, max_slant=np.radians(50)).directions
+    truth = WolffGGX(n=1.5, roughness=0.2, specular=0.3)
+    b = ds.render(ds.peaks((64, 64), amplitude=6.0), truth, lights, shadows="cast",
+                  noise=0.01, rng=0)
+
+    def far_off():
+        res = photometric_stereo(b.images, lights, b.mask, model=truth)
+        err = angular_error(res.normals, b.normals, b.mask)[b.mask]
+        return np.mean(err > 10), np.nanmean(err)
+
+    with_restarts = far_off()
+    monkeypatch.setattr(_ps_model, "_RESTART_SCALE", float("inf"))
+    without = far_off()
+    assert without[0] > 0.01 and with_restarts[0] < 0.005
+    assert with_restarts[1] < 0.7 < without[1]
