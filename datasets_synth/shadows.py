@@ -79,8 +79,10 @@ def cast_shadow_mask(height: np.ndarray, direction, *, tol: float = 1e-6) -> np.
 
 
 def _bilinear(z: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``z`` (H, W) at columns ``u`` and rows ``v`` by bilinear interpolation; NaN where any of
-    the four neighbours is missing or outside (no surface there to block a ray)."""
+    """``z`` (H, W) at columns ``u`` and rows ``v`` by bilinear interpolation.
+
+    NaN where any of the four neighbours is missing or outside (no surface there to block a ray).
+    """
     h, w = z.shape
     i0, j0 = np.floor(v).astype(int), np.floor(u).astype(int)
     ok = (i0 >= 0) & (j0 >= 0) & (i0 + 1 < h) & (j0 + 1 < w)
