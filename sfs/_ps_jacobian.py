@@ -18,6 +18,13 @@ _MIN_BLOCK = 64  # pixels
 STEP_TOL = 1e-8
 
 
+def step_tol(dtype) -> float:
+    """:data:`STEP_TOL`, or 16 epsilons where the dtype cannot resolve it (float32)."""
+    import torch
+
+    return max(STEP_TOL, 16 * float(torch.finfo(dtype).eps))
+
+
 def blocks(m: int, k: int):
     """Slices of ``range(m)`` pixels holding about ``_BLOCK_ELEMENTS`` values with ``k`` lights."""
     step = max(_MIN_BLOCK, _BLOCK_ELEMENTS // max(int(k), 1))
@@ -40,7 +47,17 @@ def blockwise(fn, k: int, n, *arrays):
     """``fn(n, *arrays)`` over pixel blocks, concatenated along the pixel axis (dimension 0 of
     every input and output; ``None`` inputs pass through). ``fn`` returns a tensor or a tuple."""
     parts = [fn(n[sl], *_take(arrays, sl)) for sl in blocks(n.shape[0], k)]
-    return parts[0] if len(parts) == 1 else _cat(parts)
+    return fn(n, *arrays) if not parts else parts[0] if len(parts) == 1 else _cat(parts)
+
+
+def gauss_newton_step(JtJ, g):
+    """The undamped steps ``-JtJ^-1 g`` (batched) and where they exist (``JtJ`` invertible)."""
+    import torch
+
+    eye = torch.eye(JtJ.shape[-1], dtype=JtJ.dtype, device=JtJ.device)
+    x, info = torch.linalg.solve_ex(JtJ + 1e-15 * eye, -g[..., None])
+    x = x[..., 0]
+    return x, (info == 0) & torch.isfinite(x).all(-1)
 
 
 def tangent_basis(n):
@@ -78,4 +95,6 @@ def tangent_derivatives(fn, k: int, n, tangents, *arrays, at=None):
         for j, t in enumerate(tangents):
             nd = nb + h * t[sl]
             out[j].append((fn(nd / nd.norm(dim=1, keepdim=True), *extra) - f0) / h)
+    if n.shape[0] == 0:
+        return [fn(n, *arrays) for _ in tangents]
     return [parts[0] if len(parts) == 1 else torch.cat(parts, dim=0) for parts in out]

@@ -27,7 +27,7 @@ from scipy.optimize import minimize_scalar
 from reflectance import OrenNayar, Wolff, WolffOrenNayar
 
 from ._contract import IntermediateResult, notify
-from ._ps_jacobian import STEP_TOL, blockwise, tangent_basis, tangent_derivatives
+from ._ps_jacobian import blockwise, gauss_newton_step, step_tol, tangent_basis, tangent_derivatives
 from ._ps_specular import SpecularProblem, split_specular
 
 log = logging.getLogger(__name__)
@@ -132,10 +132,12 @@ class _Problem:
             c_kept = torch.where(better, c_new, ca)
             cost[active] = c_kept
             lam[active] = torch.where(better, lama / 3, lama * 4).clamp(1e-9, 1e9)
-            # Converged: no longer improving (relative 1e-9), a negligible cost or step (below
-            # the data's rounding floor, where a rejected step would only raise lambda), or stuck.
-            tiny_step = (step[:, :2].norm(dim=1) <= STEP_TOL) & \
-                (step[:, 2].abs() <= STEP_TOL * sa.abs())
+            # Converged: no longer improving (relative 1e-9), a negligible cost or Gauss-Newton
+            # step (below the data's rounding floor every step is rejected and would only raise
+            # lambda; the damped step is small whenever lambda is large), or stuck.
+            gn, ok = gauss_newton_step(JtJ, g)
+            tol = step_tol(dt)
+            tiny_step = ok & (gn[:, :2].norm(dim=1) <= tol) & (gn[:, 2].abs() <= tol * sa.abs())
             done = (better & (ca - c_new <= 1e-9 * ca)) | (c_kept <= 1e-24 * energy[active]) \
                 | (lam[active] >= 1e9) | tiny_step
             active = active[~done]
@@ -241,8 +243,8 @@ _ROUNDS = 4
 # of the per-pixel fit (DiLiGenT cat rendered with cast shadows: 0.88 -> 0.76 deg; real ball,
 # Wolff: 1.24 -> 1.15), not of the fit= profiles.
 _DARK = 0.1
-# Restarts (:func:`_restart`): a pixel whose residual scale is this many times the image's median
-# starts again from normals tilted by this angle.
+# Restarts (:func:`_restart`): a pixel whose residual scale is this many times the image's
+# median starts again from normals tilted by this angle.
 _RESTART_SCALE = 3.0
 _RESTART_TILT = np.radians(20.0)
 
@@ -281,42 +283,56 @@ def _tukey_objective(r, keep, scale):
 
 def _restart(work, n, s, R, It, V, floor, bright, max_iter):
     """Pixels whose residual scale is ``_RESTART_SCALE`` times the image's median start again
-    from normals tilted ``_RESTART_TILT`` six ways; each keeps the solution of lowest Tukey loss
-    at the image's median scale (a common objective). A wrong minimum where the model explains
-    a cast shadow by the normal's horizon fits the remaining lights badly, which shows there."""
+    from their normal and from it tilted ``_RESTART_TILT`` six ways, each candidate refitted the
+    same way (two rounds on the bright observations at the image's median scale); the lowest
+    Tukey loss at that common scale wins. A wrong minimum
+    where the model explains a cast shadow by the normal's horizon fits the remaining lights
+    badly, which shows there."""
     import torch
 
     prob = work.prob
     scale = mad_scale(work.prediction(s, R) - It, work.lit(R) | (It > floor[:, None]), floor)
     common = scale.median()
+    # Flagged on the absolute scale: a pixel flagged for being bright (noise growing with the
+    # signal) keeps its own solution, refitted as the candidates are (relative to brightness,
+    # the flag missed half the shadowed pixels of tests/test_ps_specular.py's peaks).
     sus = torch.nonzero(scale > _RESTART_SCALE * common).flatten()
     if sus.numel() == 0:
         return n, s, R
     Is, Bs = It[sus], bright[sus]
     Vs = None if V is None else V[sus]
     sig = torch.full((sus.numel(),), float(common), dtype=It.dtype, device=It.device)
-    best = _tukey_objective(work.prediction(s[sus], R[sus]) - Is, Bs, sig)
-    ns, ss, Rs = n[sus], s[sus], R[sus]
-    t1, t2 = tangent_basis(ns)
+    few = (Bs > 0).sum(1) <= 3  # too few bright observations to weigh: all the bright ones
+    ns0, ss0 = n[sus], s[sus]
+    t1, t2 = tangent_basis(ns0)
     tilt = _RESTART_TILT
-    for az in np.arange(6) * (np.pi / 3):
-        nc = np.cos(tilt) * ns + np.sin(tilt) * (np.cos(az) * t1 + np.sin(az) * t2)
-        nc = nc / nc.norm(dim=1, keepdim=True)
-        sc = torch.full_like(ss, float("nan"))
-        Wc = _redundant(Bs.clone())
+    best = ns = ss = Rs = None
+    for az in [None, *np.arange(6) * (np.pi / 3)]:
+        if az is None:  # the current solution, refitted as the others are
+            nc = ns0
+        else:
+            nc = np.cos(tilt) * ns0 + np.sin(tilt) * (np.cos(az) * t1 + np.sin(az) * t2)
+            nc = nc / nc.norm(dim=1, keepdim=True)
+        sc = ss0.clone() if az is None else torch.full_like(ss0, float("nan"))
+        Wc = Bs
         for _ in range(2):
             nc, sc, Rc, _ = prob.solve(nc, sc, Is, max_iter=max_iter, W=Wc, V=Vs)
             rc = work.prediction(sc, Rc) - Is
-            Wc = _redundant(Bs * _biweight(rc, sig))
+            Wc = torch.where(few[:, None], Bs, Bs * _biweight(rc, sig))
         obj = _tukey_objective(rc, Bs, sig)
-        better = (obj < best) & torch.isfinite(nc).all(1)
+        obj = torch.where(torch.isfinite(nc).all(1), obj, torch.full_like(obj, float("inf")))
+        if best is None:
+            best, ns, ss, Rs = obj, nc, sc, Rc
+            continue
+        better = obj < best
         best = torch.where(better, obj, best)
         ns = torch.where(better[:, None], nc, ns)
         ss = torch.where(better.view((-1,) + (1,) * (ss.dim() - 1)), sc, ss)
         Rs = torch.where(better.view((-1,) + (1,) * (Rs.dim() - 1)), Rc, Rs)
+    moved = int((torch.linalg.vector_norm(ns - ns0, dim=1) > 1e-3).sum())
     n, s, R = n.clone(), s.clone(), R.clone()
     n[sus], s[sus], R[sus] = ns, ss, Rs
-    log.info("restarts: %d pixels, %d moved", sus.numel(), int((ns != n[sus]).any(1).sum()))
+    log.info("restarts: %d pixels, %d moved more than 1e-3 rad", sus.numel(), moved)
     return n, s, R
 
 

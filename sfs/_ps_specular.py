@@ -18,7 +18,7 @@ from reflectance import Wolff
 from reflectance._base import Dichromatic
 
 from ._contract import IntermediateResult, notify
-from ._ps_jacobian import STEP_TOL, blockwise, tangent_basis, tangent_derivatives
+from ._ps_jacobian import blockwise, gauss_newton_step, step_tol, tangent_basis, tangent_derivatives
 
 __all__ = ["split_specular", "nnls2", "SpecularProblem", "pixel_views"]
 
@@ -156,6 +156,7 @@ class SpecularProblem:
             diag = torch.diagonal(JtJ, dim1=1, dim2=2).clamp_min(1e-12)
             A = JtJ + lama[:, None, None] * torch.diag_embed(diag)
             step = -torch.linalg.solve(A, g[..., None])[..., 0]
+            gn, gn_ok = gauss_newton_step(JtJ, g)  # tests convergence (see sfs._ps_model)
             n_new = na + step[:, :1] * t1 + step[:, 1:2] * t2
             n_new = n_new / n_new.norm(dim=1, keepdim=True)
             finite = torch.isfinite(n_new).all(1)
@@ -171,7 +172,7 @@ class SpecularProblem:
             lam[active] = torch.where(better, lama / 3, lama * 4).clamp(1e-9, 1e9)
             # Converged: no longer improving, a negligible cost or step, or stuck.
             done = (better & (ca - c_new <= 1e-9 * ca)) | (c_kept <= 1e-24 * energy[active]) \
-                | (lam[active] >= 1e9) | (step.norm(dim=1) <= STEP_TOL)
+                | (lam[active] >= 1e9) | (gn_ok & (gn.norm(dim=1) <= step_tol(dt)))
             active = active[~done]
             if history is not None:
                 history.append(float(cost.mean()))
