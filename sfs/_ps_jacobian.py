@@ -60,6 +60,25 @@ def gauss_newton_step(JtJ, g):
     return x, (info == 0) & torch.isfinite(x).all(-1)
 
 
+def lm_done(better, c_old, c_new, c_kept, energy, lam, tiny_step):
+    """A Levenberg-Marquardt pixel has converged: no longer improving (relative 1e-9), a
+    negligible cost, lambda at its cap (stuck), or a negligible Gauss-Newton step."""
+    return (better & (c_old - c_new <= 1e-9 * c_old)) | (c_kept <= 1e-24 * energy) \
+        | (lam >= 1e9) | tiny_step
+
+
+def lm_report(prob, cost, history, callback) -> bool:
+    """Count an iteration of ``prob``'s solve, record its mean cost and tell the callback;
+    True when the callback stops the solve."""
+    from ._contract import IntermediateResult, notify
+
+    if history is not None:
+        history.append(float(cost.mean()))
+    prob.iterations += 1
+    return bool(notify(callback, IntermediateResult(iteration=prob.iterations,
+                                                    energy=float(cost.mean()), method="model")))
+
+
 def tangent_basis(n):
     """Two unit tangents (M, 3) each, orthogonal to the unit normals ``n`` (M, 3) and each other."""
     import torch

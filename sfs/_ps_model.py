@@ -26,8 +26,15 @@ from scipy.optimize import minimize_scalar
 
 from reflectance import OrenNayar, Wolff, WolffOrenNayar
 
-from ._contract import IntermediateResult, notify
-from ._ps_jacobian import blockwise, gauss_newton_step, step_tol, tangent_basis, tangent_derivatives
+from ._ps_jacobian import (
+    blockwise,
+    gauss_newton_step,
+    lm_done,
+    lm_report,
+    step_tol,
+    tangent_basis,
+    tangent_derivatives,
+)
 from ._ps_specular import SpecularProblem, split_specular
 
 log = logging.getLogger(__name__)
@@ -138,14 +145,9 @@ class _Problem:
             gn, ok = gauss_newton_step(JtJ, g)
             tol = step_tol(dt)
             tiny_step = ok & (gn[:, :2].norm(dim=1) <= tol) & (gn[:, 2].abs() <= tol * sa.abs())
-            done = (better & (ca - c_new <= 1e-9 * ca)) | (c_kept <= 1e-24 * energy[active]) \
-                | (lam[active] >= 1e9) | tiny_step
-            active = active[~done]
-            if history is not None:
-                history.append(float(cost.mean()))
-            self.iterations += 1
-            if notify(callback, IntermediateResult(iteration=self.iterations,
-                                                   energy=float(cost.mean()), method="model")):
+            active = active[~lm_done(better, ca, c_new, c_kept, energy[active], lam[active],
+                                     tiny_step)]
+            if lm_report(self, cost, history, callback):
                 self.stopped = True
                 break
         return n, s, R, cost

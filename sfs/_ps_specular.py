@@ -17,8 +17,15 @@ import numpy as np
 from reflectance import Wolff
 from reflectance._base import Dichromatic
 
-from ._contract import IntermediateResult, notify
-from ._ps_jacobian import blockwise, gauss_newton_step, step_tol, tangent_basis, tangent_derivatives
+from ._ps_jacobian import (
+    blockwise,
+    gauss_newton_step,
+    lm_done,
+    lm_report,
+    step_tol,
+    tangent_basis,
+    tangent_derivatives,
+)
 
 __all__ = ["split_specular", "nnls2", "SpecularProblem", "pixel_views"]
 
@@ -170,15 +177,9 @@ class SpecularProblem:
             c_kept = torch.where(better, c_new, ca)
             cost[active] = c_kept
             lam[active] = torch.where(better, lama / 3, lama * 4).clamp(1e-9, 1e9)
-            # Converged: no longer improving, a negligible cost or step, or stuck.
-            done = (better & (ca - c_new <= 1e-9 * ca)) | (c_kept <= 1e-24 * energy[active]) \
-                | (lam[active] >= 1e9) | (gn_ok & (gn.norm(dim=1) <= step_tol(dt)))
-            active = active[~done]
-            if history is not None:
-                history.append(float(cost.mean()))
-            self.iterations += 1
-            if notify(callback, IntermediateResult(iteration=self.iterations,
-                                                   energy=float(cost.mean()), method="model")):
+            active = active[~lm_done(better, ca, c_new, c_kept, energy[active], lam[active],
+                                     gn_ok & (gn.norm(dim=1) <= step_tol(dt)))]
+            if lm_report(self, cost, history, callback):
                 self.stopped = True
                 break
         return n, torch.stack([a, b], dim=1), P, cost

@@ -157,6 +157,20 @@ def _grid_step(U, V, C, gp, gl, lam, D2, pqv):
     return dp.reshape(P, 3), dl.reshape(K, 4)
 
 
+def _prediction(problem):
+    """``f(pq, a, L, loge)``: the images (K, P) of gradients ``pq``, albedos ``a``, lights ``L``
+    (normalised here) and log intensities ``loge`` under ``problem``'s model (torch)."""
+    torch = problem.torch
+
+    def model(pq_, a_, L_, loge_):
+        n = torch.cat([-pq_, torch.ones_like(pq_[:, :1])], 1)
+        n = n / n.norm(dim=1, keepdim=True)
+        R = problem.model.radiance(n, L_ / L_.norm(dim=1, keepdim=True))
+        return a_[None, :] * torch.exp(loge_)[:, None] * R
+
+    return model
+
+
 def solve_lm(problem: Problem, normals, lights, e, *, max_iter: int = 30, robust: bool = True,
              grid: np.ndarray | None = None, integrability: float = 0.0, progress=None):
     """Levenberg-Marquardt on every unknown at once, by the Schur complement of the per-pixel
@@ -176,11 +190,7 @@ def solve_lm(problem: Problem, normals, lights, e, *, max_iter: int = 30, robust
     M, W0 = problem.M, problem.W
     K, P = M.shape
 
-    def model(pq_, a_, L_, loge_):
-        n = torch.cat([-pq_, torch.ones_like(pq_[:, :1])], 1)
-        n = n / n.norm(dim=1, keepdim=True)
-        R = problem.model.radiance(n, L_ / L_.norm(dim=1, keepdim=True))
-        return a_[None, :] * torch.exp(loge_)[:, None] * R
+    model = _prediction(problem)
 
     with torch.no_grad():
         R, a, _ = problem.predict(pq, L, loge)
@@ -315,11 +325,7 @@ def light_uncertainty(problem: Problem, normals, lights, e, *, robust: bool = Tr
     M, W0 = problem.M, problem.W
     K, P = M.shape
 
-    def model(pq_, a_, L_, loge_):
-        n = torch.cat([-pq_, torch.ones_like(pq_[:, :1])], 1)
-        n = n / n.norm(dim=1, keepdim=True)
-        R = problem.model.radiance(n, L_ / L_.norm(dim=1, keepdim=True))
-        return a_[None, :] * torch.exp(loge_)[:, None] * R
+    model = _prediction(problem)
 
     with torch.no_grad():
         a = problem.predict(pq, L, loge)[1]
