@@ -56,7 +56,7 @@ from _meta import best_of, data_dir, metadata, reset_peak_rss, rss, run_rows, wr
 
 import datasets_synth as ds  # noqa: E402
 from sfs import error_summary, photometric_stereo, read_diligent  # noqa: E402
-from sfs.bench.ps import real_cases  # noqa: E402
+from sfs.bench.ps import real_cases, real_model_options  # noqa: E402
 
 MiB = 2**20
 
@@ -179,11 +179,16 @@ def model_rows(data, stride: int) -> list[dict]:
     K = np.load(data / "diligent_normals" / "cat.npz")["K"]  # DiLiGenT's one camera
     m = np.zeros_like(ball.mask)
     m[::stride, ::stride] = ball.mask[::stride, ::stride]
+    real = real_model_options(K)
     runs = [("robust (Lambert)", dict(method="robust")),
+            ("robust (Lambert), ambient", dict(method="robust", ambient="estimate")),
             ("model wolff n=1.5", dict(model=Wolff(n=1.5))),
             ("model wolff fit n", dict(model=Wolff(n=1.5), fit=("n",))),
+            ("model wolff fit n, K, ambient", dict(model=Wolff(n=1.5), fit=("n",), K=K,
+                                                   ambient="estimate")),
             ("model wolff-ggx fit n,roughness, K", dict(model=WolffGGX(n=1.5, roughness=0.3),
-                                                        fit=("n", "roughness"), K=K))]
+                                                        fit=("n", "roughness"), K=K)),
+            ("model wolff-ggx fit n,roughness, K, ambient (real recipe)", real)]
     rows = []
     for label, kw in runs:
         with warnings.catch_warnings():
@@ -234,7 +239,9 @@ def model_speed(data) -> list[dict]:
 def rendered_specular(data, objects=("cat", "pot1")) -> list[dict]:
     """DiLiGenT ground-truth depth (perspective, their K) rendered with Wolff + GGX under the
     ball's 96 lights with cast shadows and 1% noise; robust Lambert beside the model-based fit
-    with the true family (n and roughness fitted) and with the true parameters."""
+    with the true family (n and roughness fitted), with the true parameters, and with the real
+    captures' settings (:func:`sfs.bench.ps.real_model_options`: the same fit with ambient
+    offsets estimated, which a render has none of)."""
     from reflectance import WolffGGX
 
     L = ds.read_lights(data / "diligent_native" / "ballPNG").directions
@@ -250,7 +257,8 @@ def rendered_specular(data, objects=("cat", "pot1")) -> list[dict]:
                 runs = (("robust (Lambert)", dict(method="robust")),
                         ("wolff-ggx fit n,roughness", dict(model=WolffGGX(n=1.5, roughness=0.3),
                                                            fit=("n", "roughness"), K=K)),
-                        ("wolff-ggx true parameters", dict(model=truth, K=K)))
+                        ("wolff-ggx true parameters", dict(model=truth, K=K)),
+                        ("real recipe (+ ambient)", real_model_options(K)))
                 for label, kw in runs:
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore", RuntimeWarning)

@@ -483,6 +483,10 @@ def solver_settings(material: str) -> dict[str, dict]:
     elif material.startswith("roughplastic"):
         out["wolff-ggx-fit-n-roughness"] = dict(model="wolff-ggx", method="model",
                                                 fit=("n", "roughness"))
+    from sfs.bench.ps import real_model_options
+
+    # the settings of every real capture (the images carry no ambient offset)
+    out["real-recipe"] = {k: v for k, v in real_model_options(None).items() if k != "K"}
     return out
 
 

@@ -132,6 +132,10 @@ class PSResult(SolverResult):
     light_intensities : (K,) or None
         The per-light intensities estimated with ``intensities="estimate"`` (relative, mean
         1; the images were divided by them), None otherwise.
+    ambient : (K,) or (K, C) or None
+        The per-image offsets estimated with ``ambient="estimate"`` (in the units of the
+        images after any ``intensities`` were divided out; the fit is of the images less
+        them), None otherwise.
     history : list of float
         Cost per iteration (iterative methods).
     timings : dict
@@ -154,6 +158,7 @@ class PSResult(SolverResult):
     at_bound: tuple = ()
     specular: np.ndarray | None = None
     light_intensities: np.ndarray | None = None
+    ambient: np.ndarray | None = None
     _residual: np.ndarray | None = field(default=None, repr=False)
 
     @property
@@ -187,7 +192,8 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
                        = None, intensities: Any = None, fit: tuple[str, ...] = (),
                        device: Any = None, dtype: Any = None, max_iter: int | None = None,
                        trim: tuple[float, float] = (0.25, 0.1), robust: bool = True,
-                       K: Any = None, callback: Callable | None = None) -> PSResult:
+                       K: Any = None, ambient: str | None = None,
+                       callback: Callable | None = None) -> PSResult:
     """Normals and albedo from ``K`` images under known distant lights.
 
     Parameters
@@ -230,6 +236,12 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
         the row, pixel centres at integers) of a perspective camera: ``"model"`` gives every
         pixel its own direction toward the viewer (the models' radiance depends on it). Default
         orthographic (view ``(0, 0, 1)``). Lambertian fits ignore it (``RuntimeWarning``).
+    ambient : {None, "estimate"}
+        ``"estimate"``: each image carries an additive offset of its own (room light, stray
+        light, a black level), read where the fitted normals put pixels in attached shadow
+        (median over pixels with ``n . l < -0.1``; an image without 20 such pixels gets the
+        others' median) and subtracted, the images solved again (twice; any method, about three
+        times the time); reported in ``ambient``. Default None: no offset.
     device : str or torch.device, optional
         Where ``"model"`` computes (default CPU); a device this torch build or machine
         does not have, and ``"meta"`` (no data), are refused.
@@ -266,6 +278,8 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
     options = dict(model=model, intensities=intensities, fit=fit, device=device, dtype=dtype,
                    max_iter=max_iter, trim=trim, robust=robust, K=K, callback=callback)
     mdl = get_model(model)
+    if ambient is not None:
+        return _ambient_loop(images, lights, mask, method, ambient, options)
     if method is None:
         method = "lstsq" if isinstance(mdl, Lambert) else "model"
     if callable(method):
@@ -390,6 +404,30 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
     return _result(imgs, L, m, normals, albedo, valid, inl_full, mdl, method, params, nit,
                    history, timings, stopped, cond, scale, at_bound, spec_full, views,
                    estimated)
+
+
+def _ambient_loop(images, lights, mask, method, ambient, options) -> PSResult:
+    """``photometric_stereo`` with per-image ambient offsets estimated (:mod:`sfs._ps_ambient`)."""
+    from ._ps_ambient import solve_with_ambient
+
+    if not (isinstance(ambient, str) and ambient == "estimate"):
+        raise ValueError(f"ambient must be None or 'estimate', got {ambient!r}")
+    intensities, estimated = options["intensities"], None
+    if isinstance(intensities, str) and intensities == "estimate":
+        from ._uncalibrated.semi import estimate_intensities
+
+        intensities = estimated = estimate_intensities(images, lights, mask)
+    imgs, m = prepare_images(images, mask, intensities)
+    L, _ = prepare_lights(lights, imgs.shape[0])
+    rest = {**options, "intensities": None}
+
+    def solve(x):
+        return photometric_stereo(x, lights, m, method=method, **rest)
+
+    res = solve_with_ambient(solve, np.asarray(imgs, dtype=np.float64), m, L)
+    if estimated is not None:
+        res.light_intensities = estimated
+    return res
 
 
 def _fit_names(fit) -> tuple:

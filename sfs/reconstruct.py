@@ -119,6 +119,8 @@ class ReconstructionResult(SolverResult):
             "stage_times_s": dict(self.stage_times), "files": dict(self.files)}
         if self.ps.params:
             out["ps"]["params"] = dict(self.ps.params)
+        if self.ps.ambient is not None:
+            out["ps"]["ambient"] = self.ps.ambient.tolist()
         if self.integration is not None:
             out["integration"] = {"method": self.integration.method,
                                   "success": self.integration.success,
@@ -139,9 +141,10 @@ def reconstruct(folder: str | Path, lights: Any = None, mask: Any = None, *,
                 calibrate: str | Path | None = None, sphere: str = "chrome",
                 sphere_mask: Any = None, calibration_model: Any = None,
                 method: str | Callable | None = None, model: Any = "lambert",
-                fit: tuple[str, ...] = (), integration: str | Callable | None = None,
-                K: Any = None, intensities: Any = None, linearize: Any = None,
-                dark: Any = None, max_jump: float | None = None, out: str | Path | None = None,
+                fit: tuple[str, ...] = (), ambient: str | None = None,
+                integration: str | Callable | None = None, K: Any = None,
+                intensities: Any = None, linearize: Any = None, dark: Any = None,
+                max_jump: float | None = None, out: str | Path | None = None,
                 callback: Callable | None = None) -> ReconstructionResult:
     """Lights, normals, depth and a mesh from a folder of photographs.
 
@@ -172,6 +175,8 @@ def reconstruct(folder: str | Path, lights: Any = None, mask: Any = None, *,
         radiance depends on the view gets the per-pixel views of ``K`` when there is one.
     fit : tuple of str
         :func:`sfs.photometric_stereo`'s ``fit``.
+    ambient : {None, "estimate"}
+        :func:`sfs.photometric_stereo`'s ``ambient`` (each image's additive offset).
     integration : str or callable, optional
         :func:`sfs.integrate`'s method (default ``"poisson"``).
     K : (3, 3) array_like, optional
@@ -240,7 +245,8 @@ def reconstruct(folder: str | Path, lights: Any = None, mask: Any = None, *,
     mdl = get_model(model)
     view_dependent = not isinstance(mdl, Lambert) and method in (None, "model")
     ps = photometric_stereo(cap.images, cap.light_directions, cap.mask, method=method,
-                            model=mdl, fit=tuple(fit), K=cam if view_dependent else None)
+                            model=mdl, fit=tuple(fit), K=cam if view_dependent else None,
+                            ambient=ambient)
     stage(3, "normals", ps.residual_rms if ps.valid.any() else math.nan)
     depth = mesh = integ = None
     valid = ps.valid

@@ -164,3 +164,30 @@ def test_a_perspective_capture_gives_a_back_projected_mesh(tmp_path):
     # the mesh's faces face the camera (at the origin) and follow the sphere's normals
     centres = res.mesh.triangles_center
     assert (np.einsum("fc,fc->f", res.mesh.face_normals, -centres) > 0).mean() > 0.99
+
+
+def test_ambient_offsets_through_sfs_reconstruct(tmp_path, capsys):
+    obj, _ = _renders()
+    cat = tmp_path / "cat"
+    cat.mkdir()
+    offset = 12 / 255  # room light in every photograph
+    scale = 0.8 / obj.images.max()
+    for k in range(len(LIGHTS)):
+        _tga(cat / f"cat.{k}.tga", obj.images[k] * scale + offset)
+    _tga(cat / "cat.mask.tga", obj.mask.astype(float))
+    d = LIGHTS.directions
+    (tmp_path / "lights.txt").write_text(f"{len(d)}\n" + "".join(
+        f"{x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in d))
+    errs = {}
+    for extra in ([], ["--ambient", "estimate"]):
+        out = tmp_path / f"out{len(extra)}"
+        assert main(["reconstruct", str(cat), "--linearize", "none", "--method", "robust",
+                     "--out", str(out), "--json", *extra]) == 0
+        summary = json.loads(capsys.readouterr().out)
+        normals, valid = read_normal_map(out / "normals.png")
+        errs[bool(extra)] = np.median(angular_error(normals, obj.normals)[valid & obj.mask])
+    amb = np.asarray(summary["ps"]["ambient"])
+    assert amb.shape[0] == len(LIGHTS)
+    # the 8-bit offset, read in the images' units (the reader scales 255 to 1), whatever light
+    np.testing.assert_allclose(amb, offset, atol=1.5 / 255)
+    assert errs[True] < errs[False] / 2

@@ -38,14 +38,16 @@ def _model(params):
     return reflectance.get_model(name, **mparams)
 
 
-def _solve(images, lights, mask, truth, model, method, arrays) -> dict[str, Any]:
+def _solve(images, lights, mask, truth, model, method, arrays, **options) -> dict[str, Any]:
     from sfs import angular_error, error_summary, photometric_stereo
 
     r = photometric_stereo(images, lights, mask, model=model if method == "model" else "lambert",
-                           method=method)
+                           method=method, **options)
     ok = mask & r.valid
     out = {"pixels": int(mask.sum()), "valid": int(ok.sum()), "time_s": r.timings.get("total"),
            "success": r.success, **error_summary(r.normals, truth, mask)}
+    if r.params:
+        out["params"] = r.params
     if arrays:
         out["_arrays"] = {"normals": np.where(ok[..., None], r.normals, np.nan),
                           "angular_error_deg": angular_error(r.normals, truth, ok)}
@@ -82,13 +84,31 @@ def diligent_rendered(params, rng, arrays) -> dict[str, Any]:
     return _solve(b.images, L, m, n, model, params["method"], arrays)
 
 
+def real_model_options(K) -> dict[str, Any]:
+    """The physical model's settings for every real capture.
+
+    Wolff + GGX with n and roughness fitted, each image's ambient offset estimated, the
+    camera's intrinsics ``K``.
+    """
+    return {"model": reflectance.WolffGGX(n=1.5, roughness=0.3), "fit": ("n", "roughness"),
+            "ambient": "estimate", "K": K}
+
+
 def diligent_ball(params, rng, arrays) -> dict[str, Any]:
-    """The DiLiGenT ball's 96 photographs."""
+    """The DiLiGenT ball's 96 photographs.
+
+    The model row uses :func:`real_model_options` under DiLiGenT's one camera.
+    """
     from sfs import read_diligent
 
-    ball = read_diligent(find_data() / "diligent_native" / "ballPNG", color="gray")
-    return _solve(ball.images, ball.light_directions, ball.mask, ball.normals, "lambert",
-                  params["method"], arrays)
+    data = find_data()
+    ball = read_diligent(data / "diligent_native" / "ballPNG", color="gray")
+    if params["method"] != "model":
+        return _solve(ball.images, ball.light_directions, ball.mask, ball.normals, "lambert",
+                      params["method"], arrays)
+    opts = real_model_options(np.load(data / "diligent_normals" / "cat.npz")["K"])
+    return _solve(ball.images, ball.light_directions, ball.mask, ball.normals, opts.pop("model"),
+                  "model", arrays, **opts)
 
 
 def _methods(model: str) -> tuple[str, ...]:
@@ -106,7 +126,7 @@ def real_cases(objects=("ball", "cat", "pot1"), stride: int = 1, noise=(0.0, 0.0
             raise ValueError(f"unknown DiLiGenT object {obj!r}; available: {', '.join(OBJECTS)}")
         if obj == "ball":
             cases += [Case(f"ball (real)/{m}", diligent_ball, {"object": "ball", "method": m})
-                      for m in LINEAR]
+                      for m in LINEAR + ("model",)]
             continue
         for model in MODELS:
             for nz in noise:

@@ -148,6 +148,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     model_arguments(p)
     p.add_argument("--fit", default=None, metavar="NAMES", help="material parameters shared by "
                    "the object to estimate with the model, comma-separated (e.g. n or sigma)")
+    p.add_argument("--ambient", default=None, choices=("estimate",), help="estimate and "
+                   "subtract each image's additive offset (room light, black level) from the "
+                   "pixels the fit puts in attached shadow; the offsets go in the JSON")
     p.add_argument("--uncalibrated", action="store_true", help="find the lights too (no light "
                    "file needed; one that is there is compared against); with --out they are "
                    "written beside the normals as <name>_lights.json")
@@ -214,8 +217,9 @@ def run(args: argparse.Namespace) -> int:
     if args.uncalibrated:
         from ..uncalibrated import uncalibrated_photometric_stereo
 
-        if fit:
-            raise ValueError("--fit goes with calibrated photometric stereo, not --uncalibrated")
+        if fit or args.ambient:
+            raise ValueError("--fit and --ambient go with calibrated photometric stereo, not "
+                             "--uncalibrated")
         res = uncalibrated_photometric_stereo(cap.images, cap.mask, model=model,
                                               method=args.method or "auto")
     else:
@@ -223,7 +227,7 @@ def run(args: argparse.Namespace) -> int:
         if isinstance(model, reflectance.Lambert) or args.method not in (None, "model"):
             K = None  # only the model fit has a view-dependent radiance
         res = photometric_stereo(cap.images, cap.light_directions, cap.mask, model=model,
-                                 method=args.method, fit=fit, K=K,
+                                 method=args.method, fit=fit, K=K, ambient=args.ambient,
                                  intensities="estimate" if args.intensities == "estimate"
                                  else None)
     out: dict[str, Any] = {"folder": str(folder), "method": res.method, "model": res.model,
@@ -233,6 +237,8 @@ def run(args: argparse.Namespace) -> int:
         out.update(_found_lights(res, cap, args.out))
     elif res.light_intensities is not None:
         out["light_intensities"] = res.light_intensities.tolist()
+    if res.ambient is not None:
+        out["ambient"] = res.ambient.tolist()
     if res.params:
         out["params"] = res.params
         out["at_bound"] = list(res.at_bound)

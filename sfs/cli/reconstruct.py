@@ -44,6 +44,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     model_arguments(p)
     p.add_argument("--fit", default=None, metavar="NAMES",
                    help="material parameters to estimate with the model, comma-separated")
+    p.add_argument("--ambient", default=None, choices=("estimate",),
+                   help="estimate and subtract each image's additive offset (as sfs ps)")
     p.add_argument("--integrate", default=None, metavar="METHOD",
                    help="integration method (default poisson)")
     p.add_argument("--K", default=None, metavar="FILE", dest="K",
@@ -72,7 +74,8 @@ def _options(args: argparse.Namespace) -> dict[str, Any]:
     opts: dict[str, Any] = {**reading_options(args), "calibrate": args.calibrate,
                             "sphere": args.sphere, "calibration_model": args.sphere_model,
                             "method": args.method, "model_name": args.model,
-                            "model_params": params, "fit": fit, "integration": args.integrate,
+                            "model_params": params, "fit": fit, "ambient": args.ambient,
+                            "integration": args.integrate,
                             "max_jump": args.max_jump}
     if args.K is not None:
         opts["K"] = read_array(args.K, "K").tolist()

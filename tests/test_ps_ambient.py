@@ -1,0 +1,118 @@
+"""Per-image ambient offsets in photometric stereo (``ambient="estimate"``): read where the
+fitted normals put pixels in attached shadow, subtracted, the images solved again."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import datasets_synth as ds
+from reflectance import Wolff, WolffGGX
+from sfs import photometric_stereo
+from sfs._ps_ambient import _MARGIN, _MIN_PIXELS, estimate_ambient
+from sfs.cli import main
+
+SPHERE = ds.sphere((40, 40), 17)
+# Every light slanted enough that some of the sphere is in its attached shadow.
+RINGS = np.concatenate([ds.ring(8, np.radians(40)).directions,
+                        ds.ring(8, np.radians(60), azimuth=np.pi / 8).directions])
+
+
+def _angles(res, truth, where):
+    cos = np.clip(np.sum(res.normals * truth, axis=-1), -1, 1)
+    return np.degrees(np.arccos(cos))[where]
+
+
+def _offsets(k, scale, seed=0):
+    return scale * np.random.default_rng(seed).uniform(0.01, 0.03, k)
+
+
+@pytest.mark.parametrize("model", [Wolff(n=1.5), WolffGGX(roughness=0.3, specular=0.3)])
+def test_offsets_are_read_exactly_from_attached_shadows(model):
+    d = ds.render(SPHERE, model, RINGS, supersample=1)  # pixel centres: exact zeros in shadow
+    c = _offsets(len(RINGS), d.images.max())
+    shifted = d.images + c[:, None, None]
+    plain = photometric_stereo(shifted, RINGS, d.mask, model=model)
+    res = photometric_stereo(shifted, RINGS, d.mask, model=model, ambient="estimate")
+    # A rendered attached shadow is exactly 0: what the image reads there is the offset.
+    np.testing.assert_allclose(res.ambient, c, rtol=0, atol=1e-12)
+    assert "16 of 16 images" in res.message and res.success
+    ok = res.valid & d.mask
+    assert ok[d.mask].mean() > 0.97
+    assert _angles(res, d.normals, ok).max() <= 0.01
+    assert _angles(plain, d.normals, plain.valid).mean() > 0.5  # the offset bends the normals
+
+
+def test_images_without_shadowed_pixels_get_the_others_median():
+    lights = ds.hemisphere(24, max_slant=np.radians(55))  # the frontal ones shadow nothing
+    d = ds.render(SPHERE, Wolff(n=1.5), lights, supersample=1)
+    c = _offsets(24, d.images.max(), seed=1)
+    res = photometric_stereo(d.images + c[:, None, None], lights, d.mask, model=Wolff(n=1.5),
+                             ambient="estimate")
+    # the images the estimator could read (its normals are the fit's, on the valid pixels)
+    shade = (lights.directions @ res.normals[res.valid].T < -_MARGIN).sum(1) >= _MIN_PIXELS
+    assert 0 < shade.sum() < 24 and f"{shade.sum()} of 24 images" in res.message
+    np.testing.assert_allclose(res.ambient[shade], c[shade], atol=1e-12)
+    np.testing.assert_allclose(res.ambient[~shade], np.median(c[shade]), atol=1e-12)
+
+
+def test_no_offset_is_estimated_as_noise_level():
+    d = ds.render(SPHERE, Wolff(n=1.5), RINGS, noise=0.01, rng=3)
+    plain = photometric_stereo(d.images, RINGS, d.mask, model=Wolff(n=1.5))
+    res = photometric_stereo(d.images, RINGS, d.mask, model=Wolff(n=1.5), ambient="estimate")
+    # The median of zero-mean noise over the shadowed pixels (sigma 1% of the maximum).
+    assert np.abs(res.ambient).max() <= 0.004 * d.images.max()
+    ok = res.valid & plain.valid
+    assert abs(_angles(res, d.normals, ok).mean() - _angles(plain, d.normals, ok).mean()) < 0.05
+
+
+def test_colour_offsets_and_lambert_methods():
+    d = ds.render(SPHERE, "lambert", RINGS, supersample=1)
+    tint = np.array([1.0, 0.8, 0.6])
+    c = _offsets(len(RINGS), d.images.max())[:, None] * tint
+    rgb = d.images[..., None] * tint + c[:, None, None, :]
+    res = photometric_stereo(rgb, RINGS, d.mask, method="robust", ambient="estimate")
+    assert res.ambient.shape == (len(RINGS), 3)
+    np.testing.assert_allclose(res.ambient, c, atol=1e-12)
+    assert np.median(_angles(res, d.normals, res.valid)) <= 0.01
+
+
+def test_no_attached_shadow_warns_and_leaves_the_images():
+    d = ds.render(SPHERE, Wolff(n=1.5), RINGS, supersample=1)
+    centre = d.mask & (d.normals[..., 2] > 0.95)  # no light is 95 deg from these normals
+    with pytest.warns(RuntimeWarning, match="attached shadow"):
+        res = photometric_stereo(d.images, RINGS, centre, model=Wolff(n=1.5),
+                                 ambient="estimate")
+    assert not res.ambient.any() and "ambient not estimated" in res.message
+
+
+def test_estimate_ambient_needs_enough_pixels():
+    L = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]])  # the first light is behind every pixel
+    for side, known_want in [(4, 0), (5, 1)]:  # 16 pixels in its shadow, then 25 (>= 20)
+        imgs = np.full((2, side, side), 0.25)
+        n = np.broadcast_to([0.0, 0.0, 1.0], (side, side, 3))
+        ones = np.ones((side, side), bool)
+        c, known = estimate_ambient(imgs, ones, n, ones, L)
+        assert known == known_want and _MIN_PIXELS == 20
+        # the second light shadows nothing: it gets the first one's offset, or all are 0
+        np.testing.assert_array_equal(c, [0.25 * known_want] * 2)
+
+
+@pytest.mark.parametrize("bad", ["yes", 0.01, True])
+def test_bad_ambient_names_itself(bad):
+    d = ds.render(SPHERE, "lambert", RINGS, supersample=1)
+    with pytest.raises(ValueError, match="ambient"):
+        photometric_stereo(d.images, RINGS, d.mask, ambient=bad)
+
+
+def test_cli_ambient(tmp_path, capsys):
+    out = tmp_path / "scene"
+    assert main(["render", "sphere", "--model", "wolff", "--lights", "hemisphere:16",
+                 "--out", str(out), "--size", "40,40"]) == 0
+    capsys.readouterr()
+    assert main(["ps", str(out), "--model", "wolff", "--ambient", "estimate", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert len(res["ambient"]) == 16 and "ambient offsets estimated" in res["message"]
+    assert np.abs(res["ambient"]).max() < 1e-3  # a render has none
