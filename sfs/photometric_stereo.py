@@ -139,7 +139,9 @@ class PSResult(SolverResult):
     history : list of float
         Cost per iteration (iterative methods).
     timings : dict
-        Seconds per stage (``prepare``, ``init``, ``solve``, ``total``); ``time`` is the total.
+        Seconds per stage (``prepare``, ``init``, ``solve``, ``total``; with
+        ``ambient="estimate"`` the last solve's, ``ambient`` and ``total`` the whole loop's);
+        ``time`` is the total.
     light_condition : float
         Condition number of the (K, 3) matrix of unit light directions (largest over smallest
         singular value; at most ``LIGHT_CONDITION_LIMIT``). NaN when a custom method does not
@@ -241,7 +243,9 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
         light, a black level), read where the fitted normals put pixels in attached shadow
         (median over pixels with ``n . l < -0.1``; an image without 20 such pixels gets the
         others' median) and subtracted, the images solved again (twice; any method, about three
-        times the time); reported in ``ambient``. Default None: no offset.
+        times the time); reported in ``ambient``. ``intensities`` are divided out first (and
+        ``"estimate"`` estimates them from the images as given); a callable ``method`` then
+        receives float images, already divided, with ``intensities=None``. Default None.
     device : str or torch.device, optional
         Where ``"model"`` computes (default CPU); a device this torch build or machine
         does not have, and ``"meta"`` (no data), are refused.
@@ -276,7 +280,8 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
     """
     t0 = time.perf_counter()
     options = dict(model=model, intensities=intensities, fit=fit, device=device, dtype=dtype,
-                   max_iter=max_iter, trim=trim, robust=robust, K=K, callback=callback)
+                   max_iter=max_iter, trim=trim, robust=robust, K=K, ambient=ambient,
+                   callback=callback)
     mdl = get_model(model)
     if ambient is not None:
         return _ambient_loop(images, lights, mask, method, ambient, options)
@@ -408,10 +413,10 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
 
 def _ambient_loop(images, lights, mask, method, ambient, options) -> PSResult:
     """``photometric_stereo`` with per-image ambient offsets estimated (:mod:`sfs._ps_ambient`)."""
-    from ._ps_ambient import solve_with_ambient
+    from ._ps_ambient import check_ambient, solve_with_ambient
 
-    if not (isinstance(ambient, str) and ambient == "estimate"):
-        raise ValueError(f"ambient must be None or 'estimate', got {ambient!r}")
+    t0 = time.perf_counter()
+    check_ambient(ambient)
     intensities, estimated = options["intensities"], None
     if isinstance(intensities, str) and intensities == "estimate":
         from ._uncalibrated.semi import estimate_intensities
@@ -419,12 +424,12 @@ def _ambient_loop(images, lights, mask, method, ambient, options) -> PSResult:
         intensities = estimated = estimate_intensities(images, lights, mask)
     imgs, m = prepare_images(images, mask, intensities)
     L, _ = prepare_lights(lights, imgs.shape[0])
-    rest = {**options, "intensities": None}
+    rest = {**options, "intensities": None, "ambient": None}
 
     def solve(x):
         return photometric_stereo(x, lights, m, method=method, **rest)
 
-    res = solve_with_ambient(solve, np.asarray(imgs, dtype=np.float64), m, L)
+    res = solve_with_ambient(solve, imgs, m, L, t0)
     if estimated is not None:
         res.light_intensities = estimated
     return res

@@ -30,6 +30,7 @@ from reflectance import Lambert, get_model
 
 from ._checks import check_K
 from ._contract import STOPPED, IntermediateResult, SolverResult
+from ._ps_ambient import check_ambient
 from .capture import Capture
 from .integration import IntegrationResult, integrate
 from .photometric_stereo import PSResult, photometric_stereo
@@ -210,6 +211,7 @@ def reconstruct(folder: str | Path, lights: Any = None, mask: Any = None, *,
         raise ValueError("give lights or calibrate, not both")
     if K is not None:
         K = check_K(K)
+    check_ambient(ambient)  # before the calibration and the reading, which take time
     out_dir = _check_out(out)
     times: dict[str, float] = {}
     stopped = False

@@ -11,7 +11,7 @@ import pytest
 import datasets_synth as ds
 from reflectance import Wolff, WolffGGX
 from sfs import photometric_stereo
-from sfs._ps_ambient import _MARGIN, _MIN_PIXELS, estimate_ambient
+from sfs._ps_ambient import _MIN_PIXELS, estimate_ambient
 from sfs.cli import main
 
 SPHERE = ds.sphere((40, 40), 17)
@@ -38,7 +38,7 @@ def test_offsets_are_read_exactly_from_attached_shadows(model):
     res = photometric_stereo(shifted, RINGS, d.mask, model=model, ambient="estimate")
     # A rendered attached shadow is exactly 0: what the image reads there is the offset.
     np.testing.assert_allclose(res.ambient, c, rtol=0, atol=1e-12)
-    assert "16 of 16 images" in res.message and res.success
+    assert "all 16 images" in res.message and res.success
     ok = res.valid & d.mask
     assert ok[d.mask].mean() > 0.97
     assert _angles(res, d.normals, ok).max() <= 0.01
@@ -51,19 +51,19 @@ def test_images_without_shadowed_pixels_get_the_others_median():
     c = _offsets(24, d.images.max(), seed=1)
     res = photometric_stereo(d.images + c[:, None, None], lights, d.mask, model=Wolff(n=1.5),
                              ambient="estimate")
-    # the images the estimator could read (its normals are the fit's, on the valid pixels)
-    shade = (lights.directions @ res.normals[res.valid].T < -_MARGIN).sum(1) >= _MIN_PIXELS
-    assert 0 < shade.sum() < 24 and f"{shade.sum()} of 24 images" in res.message
-    np.testing.assert_allclose(res.ambient[shade], c[shade], atol=1e-12)
-    np.testing.assert_allclose(res.ambient[~shade], np.median(c[shade]), atol=1e-12)
+    known = np.isclose(res.ambient, c, rtol=0, atol=1e-12)  # read from their shadows
+    assert 0 < known.sum() < 24 and f"{known.sum()} of 24 images" in res.message
+    assert not known[np.argsort(lights.directions[:, 2])[-3:]].any()  # the frontal ones
+    np.testing.assert_allclose(res.ambient[~known], np.median(c[known]), atol=1e-12)
 
 
 def test_no_offset_is_estimated_as_noise_level():
     d = ds.render(SPHERE, Wolff(n=1.5), RINGS, noise=0.01, rng=3)
     plain = photometric_stereo(d.images, RINGS, d.mask, model=Wolff(n=1.5))
     res = photometric_stereo(d.images, RINGS, d.mask, model=Wolff(n=1.5), ambient="estimate")
-    # The median of zero-mean noise over the shadowed pixels (sigma 1% of the maximum).
-    assert np.abs(res.ambient).max() <= 0.004 * d.images.max()
+    # The middle-half mean of zero-mean noise over some 20-100 shadowed pixels per image
+    # (sigma 1% of the maximum): well below the 1-3% offsets of the tests above.
+    assert np.abs(res.ambient).max() <= 0.008 * d.images.max()
     ok = res.valid & plain.valid
     assert abs(_angles(res, d.normals, ok).mean() - _angles(plain, d.normals, ok).mean()) < 0.05
 
@@ -88,16 +88,81 @@ def test_no_attached_shadow_warns_and_leaves_the_images():
     assert not res.ambient.any() and "ambient not estimated" in res.message
 
 
-def test_estimate_ambient_needs_enough_pixels():
+def test_estimate_ambient_needs_enough_pixels_inside_the_edge():
     L = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]])  # the first light is behind every pixel
-    for side, known_want in [(4, 0), (5, 1)]:  # 16 pixels in its shadow, then 25 (>= 20)
+    # 1 px in from the edge: 6 x 6 keeps 16 pixels in its shadow, 7 x 7 keeps 25 (>= 20)
+    for side, known_want in [(6, 0), (7, 1)]:
         imgs = np.full((2, side, side), 0.25)
+        imgs[:, 0] = 0.0  # an edge row (the background a rim pixel mixes in): not read
         n = np.broadcast_to([0.0, 0.0, 1.0], (side, side, 3))
         ones = np.ones((side, side), bool)
         c, known = estimate_ambient(imgs, ones, n, ones, L)
         assert known == known_want and _MIN_PIXELS == 20
         # the second light shadows nothing: it gets the first one's offset, or all are 0
         np.testing.assert_array_equal(c, [0.25 * known_want] * 2)
+
+
+def test_the_middle_half_mean_resolves_offsets_below_an_8bit_step():
+    rng = np.random.default_rng(4)
+    side = 40
+    true = 0.4 / 255  # below one 8-bit step; the sensor's noise dithers it
+    imgs = np.round((true + rng.normal(0, 1 / 255, (1, side, side))) * 255).clip(0) / 255
+    n = np.broadcast_to([0.0, 0.0, 1.0], (side, side, 3))
+    ones = np.ones((side, side), bool)
+    c, _ = estimate_ambient(imgs, ones, n, ones, np.array([[0.0, 0.0, -1.0]]))
+    assert np.median(imgs) in (0.0, 1 / 255)  # the median is stuck to a step
+    assert abs(c[0] - true) < 0.25 / 255
+
+
+def test_a_stopped_fit_reads_no_offset():
+    d = ds.render(SPHERE, Wolff(n=1.5), RINGS, supersample=1)
+
+    def stop(r):
+        raise StopIteration
+
+    res = photometric_stereo(d.images + 0.01, RINGS, d.mask, model=Wolff(n=1.5),
+                             ambient="estimate", callback=stop)
+    assert not res.success and not res.ambient.any()
+    assert "the first fit did not succeed" in res.message
+
+
+def test_integer_images_given_intensities_and_the_default_method():
+    lights = ds.ring(12, np.radians(60))  # wide shadows even for lstsq's biased normals
+    d = ds.render(SPHERE, "lambert", lights, supersample=1)
+    e = np.linspace(0.6, 1.4, len(lights))
+    offset = 9 / 65535
+    raw = np.round((d.images * e[:, None, None] / d.images.max() * 0.8 + offset)
+                   * 65535).astype(np.uint16)
+    res = photometric_stereo(raw, lights, d.mask, intensities=e, ambient="estimate")
+    assert res.method == "lstsq" and res.timings["total"] >= res.timings["ambient"] > 0
+    # in the units of the images after the intensities: 16-bit scaled to 1, divided by e
+    # (exact to the 16-bit step where read; lstsq's bent normals leave a few to the median)
+    read = np.isclose(res.ambient, offset / e, rtol=0, atol=1e-6)
+    assert read.sum() >= 9 and f"{read.sum()} of 12 images" in res.message
+
+
+def test_warnings_of_the_inner_fits_reach_the_caller_once(recwarn):
+    d = ds.render(SPHERE, Wolff(n=1.5), RINGS, supersample=1)
+    photometric_stereo(d.images, RINGS, d.mask, model=Wolff(n=1.5), ambient="estimate",
+                       K=np.array([[80.0, 0, 19.5], [0, 80.0, 19.5], [0, 0, 1]]),
+                       method="robust")  # K is ignored by robust: one warning, not three
+    got = [w for w in recwarn if "K" in str(w.message)]
+    assert len(got) == 1 and got[0].filename == __file__
+
+
+@pytest.mark.slow  # the real-capture settings on a small render (about 30 s)
+def test_the_real_capture_settings_on_a_render_with_offsets():
+    from sfs.bench.ps import real_model_options
+
+    K = np.array([[400.0, 0, 23.5], [0, 400.0, 23.5], [0, 0, 1]])
+    truth = WolffGGX(n=1.5, roughness=0.3, specular=0.3)
+    scene = ds.sphere((48, 48), 20)
+    d = ds.render(scene, truth, RINGS, camera=K, noise=0.005, rng=2)
+    c = _offsets(len(RINGS), d.images.max())
+    res = photometric_stereo(d.images + c[:, None, None], RINGS, d.mask,
+                             **real_model_options(K))
+    assert np.abs(res.ambient - c).max() < 0.5 * 0.005 * d.images.max()  # half the noise's sd
+    assert np.median(_angles(res, d.normals, res.valid & d.mask)) < 0.5
 
 
 @pytest.mark.parametrize("bad", ["yes", 0.01, True])
