@@ -40,7 +40,8 @@ def estimate_ambient(imgs, mask, normals, valid, L):
 
     ``imgs`` (K, H, W) or (K, H, W, C) float, ``normals`` (H, W, 3) and ``valid`` (H, W) of a
     fit, ``L`` (K, 3) unit lights. The offset of an image is the mean of the middle half of
-    its values over the valid pixels (``_ERODE`` px in from the region's edge) in attached
+    its values over the valid pixels (``_ERODE`` px in from the region's edge, unless the
+    region is too sparse to have one) in attached
     shadow, ``n . l < -_MARGIN``: as robust as the median, and not stuck to the quantisation
     steps of 8-bit images. An image without ``_MIN_PIXELS`` such pixels gets the median of
     the others' offsets; with none at all every offset is 0.
@@ -48,7 +49,10 @@ def estimate_ambient(imgs, mask, normals, valid, L):
     from scipy.ndimage import binary_erosion
     from scipy.stats import trim_mean
 
-    at = binary_erosion(mask & valid, iterations=_ERODE)
+    at = mask & valid
+    inner = binary_erosion(at, iterations=_ERODE)
+    # A sparse mask (every n-th pixel) is all edge to an erosion, and has no rim to leave out.
+    at = inner if inner.sum() >= at.sum() / 2 else at
     shade = L @ normals[at].T < -_MARGIN  # (K, M)
     known = shade.sum(axis=1) >= _MIN_PIXELS
     c = np.zeros((imgs.shape[0],) + imgs.shape[3:])

@@ -90,8 +90,9 @@ def test_no_attached_shadow_warns_and_leaves_the_images():
 
 def test_estimate_ambient_needs_enough_pixels_inside_the_edge():
     L = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]])  # the first light is behind every pixel
-    # 1 px in from the edge: 6 x 6 keeps 16 pixels in its shadow, 7 x 7 keeps 25 (>= 20)
-    for side, known_want in [(6, 0), (7, 1)]:
+    # 7 x 7 keeps 25 pixels 1 px in from the edge (>= 20); 4 x 4 is too sparse for an edge
+    # (its erosion would keep 4 of 16) and has 16 in all
+    for side, known_want in [(4, 0), (7, 1)]:
         imgs = np.full((2, side, side), 0.25)
         imgs[:, 0] = 0.0  # an edge row (the background a rim pixel mixes in): not read
         n = np.broadcast_to([0.0, 0.0, 1.0], (side, side, 3))
@@ -100,6 +101,17 @@ def test_estimate_ambient_needs_enough_pixels_inside_the_edge():
         assert known == known_want and _MIN_PIXELS == 20
         # the second light shadows nothing: it gets the first one's offset, or all are 0
         np.testing.assert_array_equal(c, [0.25 * known_want] * 2)
+
+
+def test_a_sparse_mask_is_read_too():
+    d = ds.render(SPHERE, Wolff(n=1.5), RINGS, supersample=1)
+    c = _offsets(len(RINGS), d.images.max())
+    m = np.zeros_like(d.mask)
+    m[::2, ::2] = d.mask[::2, ::2]  # every 4th pixel: all of them on an erosion's edge
+    res = photometric_stereo(d.images + c[:, None, None], RINGS, m, model=Wolff(n=1.5),
+                             ambient="estimate")
+    known = np.isclose(res.ambient, c, rtol=0, atol=1e-12)  # read, and exact
+    assert known.sum() >= 8 and f"{known.sum()} of 16 images" in res.message
 
 
 def test_the_middle_half_mean_resolves_offsets_below_an_8bit_step():

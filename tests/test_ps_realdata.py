@@ -94,3 +94,20 @@ def test_wolff_ggx_with_fitted_n_and_roughness_on_the_real_ball(ball):
     assert e["median_angular_error_deg"] < e_lam["median_angular_error_deg"] - 0.5
     assert set(res.params) == {"n", "roughness"} and res.at_bound == ()
     assert np.nanmin(res.specular[res.valid]) >= 0 and res.valid[m].mean() > 0.99
+
+
+@pytest.mark.slow
+def test_the_real_capture_settings_meet_the_issue_target_on_the_real_ball(ball):
+    # issue 14's target (mean <= 1.2, median <= 1.0 deg) with sfs.bench.ps.real_model_options:
+    # Wolff + GGX, n and roughness fitted, each image's ambient offset estimated, K
+    from sfs.bench.ps import real_model_options
+
+    K = np.load(DATA / "diligent_normals" / "cat.npz")["K"]
+    m = np.zeros_like(ball.mask)
+    m[::4, ::4] = ball.mask[::4, ::4]  # every 16th pixel (full resolution: 1.106 / 0.926)
+    res = photometric_stereo(ball.images, ball.light_directions, m, **real_model_options(K))
+    e = error_summary(res.normals, ball.normals, m)
+    assert e["mean_angular_error_deg"] <= 1.2 and e["median_angular_error_deg"] <= 1.0
+    # the room's light: a positive offset in every image, about 1% of a pixel facing its light
+    assert (res.ambient > 0).all() and 0.0005 < np.median(res.ambient) < 0.004
+    assert "ambient offsets estimated" in res.message and res.at_bound == ()
