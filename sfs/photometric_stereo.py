@@ -241,9 +241,10 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
     ambient : {None, "estimate"}
         ``"estimate"``: each image carries an additive offset of its own (room light, stray
         light, a black level), read where the fitted normals put pixels in attached shadow
-        (median over pixels with ``n . l < -0.1``; an image without 20 such pixels gets the
-        others' median) and subtracted, the images solved again (twice; any method, about three
-        times the time); reported in ``ambient``. ``intensities`` are divided out first (and
+        (the mean of the middle half over pixels with ``n . l < -0.1``, rim pixels left out;
+        an image without 20 such pixels gets the others' median) and subtracted, the images
+        solved again (twice; any method, about three times the time); reported in
+        ``ambient``. ``intensities`` are divided out first (and
         ``"estimate"`` estimates them from the images as given); a callable ``method`` then
         receives float images, already divided, with ``intensities=None``. Default None.
     device : str or torch.device, optional
