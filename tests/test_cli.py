@@ -131,6 +131,32 @@ def test_ps_on_a_rendered_folder(tmp_path, capsys):
     assert main(["ps", str(out), "--fit", "n"]) == 1  # fit= needs the model method
 
 
+def test_render_a_perspective_camera_that_sfs_ps_reads(tmp_path, capsys):
+    K = np.array([[120.0, 0, 19.5], [0, 120.0, 19.5], [0, 0, 1]])
+    np.savetxt(tmp_path / "K.txt", K)
+    out = tmp_path / "scene"
+    assert main(["render", "sphere", "--model", "wolff-ggx", "--param", "roughness=0.3",
+                 "--lights", "hemisphere:16", "--out", str(out), "--size", "40,40",
+                 "--K", str(tmp_path / "K.txt"), "--shadows", "cast", "--json"]) == 0
+    capsys.readouterr()
+    np.testing.assert_allclose(np.loadtxt(out / "K.txt"), K)  # the folder carries its camera
+    assert main(["ps", str(out), "--model", "wolff-ggx", "--param", "roughness=0.3",
+                 "--json"]) == 0
+    persp = json.loads(capsys.readouterr().out)
+    assert main(["ps", str(out), "--model", "wolff-ggx", "--param", "roughness=0.3",
+                 "--K", str(tmp_path / "ortho.txt"), "--json"]) == 1  # no such file: bad input
+    capsys.readouterr()
+    # the folder's K gives every pixel its view: 16-bit PNGs and rim pixels keep it from exact
+    from reflectance import WolffGGX
+    from sfs import error_summary, photometric_stereo, read_diligent
+
+    cap = read_diligent(out)
+    ortho = photometric_stereo(cap.images, cap.light_directions, cap.mask,
+                               model=WolffGGX(roughness=0.3))
+    e_ortho = error_summary(ortho.normals, cap.normals, cap.mask)["mean_angular_error_deg"]
+    assert persp["mean_angular_error_deg"] < min(0.5, 0.75 * e_ortho)  # 0.19 against 0.31
+
+
 @pytest.mark.parametrize("argv, match", [
     (["ps", "/nonexistent/folder"], "does not exist"),
     (["ps", ".", "--method", "magic"], "method must be one of"),

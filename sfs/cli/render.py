@@ -11,6 +11,7 @@ from pathlib import Path
 import reflectance
 
 from .common import EXIT_OK, model_arguments, parse_params
+from .files import optional_array
 
 __all__ = ["add_parser", "run", "parse_lights", "render_memory", "memory_budget",
            "check_render_memory"]
@@ -41,6 +42,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--noise", type=float, default=None, metavar="S",
                    help="Gaussian noise, a fraction of the image maximum")
     p.add_argument("--shadows", choices=("attached", "cast"), default="attached")
+    p.add_argument("--K", default=None, metavar="FILE", dest="K", help="3 x 3 intrinsics "
+                   "(.txt/.npy) of a perspective camera (default orthographic); written to the "
+                   "folder as K.txt, which sfs ps reads")
     p.add_argument("--supersample", type=int, default=4)
     p.add_argument("--seed", type=int, default=None, help="seed of the noise and the scene")
     p.add_argument("--json", action="store_true", help="machine-readable summary on stdout")
@@ -279,7 +283,8 @@ def run(args: argparse.Namespace) -> int:
     check_render_memory(size, len(lights), args.supersample if scene.analytic else 1,
                         1 if e.ndim == 1 else e.shape[1], model=model.to_dict()["model"])
     bundle = ds.render(scene, model, lights, shadows=args.shadows, noise=args.noise,
-                       rng=args.seed, supersample=args.supersample)
+                       rng=args.seed, supersample=args.supersample,
+                       camera=optional_array(args.K, "--K"))
     out = ds.export_diligent(bundle, args.out)
     summary = {"out": str(out), "scene": scene.name, "model": bundle.model,
                "lights": len(lights), "shape": list(bundle.shape),
