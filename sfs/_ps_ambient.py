@@ -41,10 +41,10 @@ def estimate_ambient(imgs, mask, normals, valid, L):
     ``imgs`` (K, H, W) or (K, H, W, C) float, ``normals`` (H, W, 3) and ``valid`` (H, W) of a
     fit, ``L`` (K, 3) unit lights. The offset of an image is the mean of the middle half of
     its values over the valid pixels (``_ERODE`` px in from the region's edge, unless the
-    region is too sparse to have one) in attached
-    shadow, ``n . l < -_MARGIN``: as robust as the median, and not stuck to the quantisation
-    steps of 8-bit images. An image without ``_MIN_PIXELS`` such pixels gets the median of
-    the others' offsets; with none at all every offset is 0.
+    region is too sparse to have one) in attached shadow, ``n . l < -_MARGIN``: as robust as
+    the median, and not stuck to the quantisation steps of 8-bit images. An image without
+    ``_MIN_PIXELS`` such pixels gets the median of the others' offsets; with none at all every
+    offset is 0.
     """
     from scipy.ndimage import binary_erosion
     from scipy.stats import trim_mean

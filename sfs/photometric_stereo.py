@@ -312,13 +312,7 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
     if method == "model" and (device is not None or dtype is not None):
         device, dtype = check_torch(device, dtype)
     cb = wrap_callback(callback, lambda r: (r.iteration - 1, r.energy), 2, "photometric_stereo")
-    estimated = None
-    if isinstance(intensities, str):
-        if intensities != "estimate":
-            raise ValueError(f"intensities must be an array or 'estimate', got {intensities!r}")
-        from ._uncalibrated.semi import estimate_intensities  # sfs.uncalibrated imports this
-
-        intensities = estimated = estimate_intensities(images, lights, mask)
+    intensities, estimated = _given_intensities(intensities, images, lights, mask)
     imgs, m = prepare_images(images, mask, intensities)
     L, cond = prepare_lights(lights, imgs.shape[0])
     timings = {"prepare": time.perf_counter() - t0}
@@ -412,17 +406,29 @@ def photometric_stereo(images: Any, lights: Any, mask: Any = None, *,
                    estimated)
 
 
+def _given_intensities(intensities, images, lights, mask):
+    """``(intensities, estimated)`` for the ``intensities`` argument.
+
+    ``"estimate"`` is estimated from the images (semi-calibrated; ``estimated`` is then the
+    same array); anything else passes as given, with ``estimated`` None.
+    """
+    if not isinstance(intensities, str):
+        return intensities, None
+    if intensities != "estimate":
+        raise ValueError(f"intensities must be an array or 'estimate', got {intensities!r}")
+    from ._uncalibrated.semi import estimate_intensities  # sfs.uncalibrated imports this
+
+    estimated = estimate_intensities(images, lights, mask)
+    return estimated, estimated
+
+
 def _ambient_loop(images, lights, mask, method, ambient, options) -> PSResult:
     """``photometric_stereo`` with per-image ambient offsets estimated (:mod:`sfs._ps_ambient`)."""
     from ._ps_ambient import check_ambient, solve_with_ambient
 
     t0 = time.perf_counter()
     check_ambient(ambient)
-    intensities, estimated = options["intensities"], None
-    if isinstance(intensities, str) and intensities == "estimate":
-        from ._uncalibrated.semi import estimate_intensities
-
-        intensities = estimated = estimate_intensities(images, lights, mask)
+    intensities, estimated = _given_intensities(options["intensities"], images, lights, mask)
     imgs, m = prepare_images(images, mask, intensities)
     L, _ = prepare_lights(lights, imgs.shape[0])
     rest = {**options, "intensities": None, "ambient": None}
